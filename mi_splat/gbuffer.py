@@ -1,0 +1,134 @@
+"""Step 1 of Algorithm 2: the G-buffer.
+
+One entry per image sample (``spp`` jittered samples per pixel, so edges
+anti-alias as in Mitsuba's own integrators), built by one coherent ray cast:
+the data the splatting needs at every visible point (paper, Fig. 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+
+from .soa import SoA
+
+
+@dataclass(frozen=True)
+class SampleGrid:
+    """The image samples of one render, laid out pixel-major.
+
+    Sample ``i`` belongs to grid pixel ``i // spp``; grid pixel ``q`` is at
+    ``(q % width, q // width)``.  ``origin`` is the absolute film position of
+    grid pixel (0, 0): the crop offset, less the filter border when the film
+    samples its border.
+    """
+    width: int
+    height: int
+    spp: int
+    origin: tuple       # absolute film pixel of grid pixel (0, 0)
+    crop_offset: tuple  # film crop window, for the sensor's sample space
+    crop_size: tuple
+
+    @property
+    def pixels(self) -> int:
+        return self.width * self.height
+
+    @property
+    def count(self) -> int:
+        return self.width * self.height * self.spp
+
+    @staticmethod
+    def of(film: mi.Film, spp: int) -> 'SampleGrid':
+        size = [int(v) for v in film.crop_size()]
+        origin = [int(v) for v in film.crop_offset()]
+        crop_offset = tuple(origin)
+        if film.sample_border():
+            b = int(film.rfilter().border_size())
+            size = [s + 2 * b for s in size]
+            origin = [o - b for o in origin]
+        count = size[0] * size[1] * spp
+        if count > 2**32:
+            raise ValueError(f'radiance_cache_splat: {count} samples exceed 2^32; '
+                             'use fewer samples per pixel')
+        return SampleGrid(size[0], size[1], spp, tuple(origin), crop_offset,
+                          tuple(int(v) for v in film.crop_size()))
+
+    def pixel_of(self, index):
+        """Grid pixel (x, y) of sample ``index``, as unsigned integers."""
+        q = index // self.spp if self.spp > 1 else index
+        y = q // self.width
+        return q - y * self.width, y
+
+
+class GBuffer(SoA):
+    """Per-sample surface data (struct of arrays).
+
+    ``p``, ``n`` (shading normal) and ``ng`` (geometric normal), both turned
+    towards the viewer; ``rho`` diffuse reflectance; ``Le`` emission seen by
+    the camera ray (zero with ``hide_emitters``); ``hit`` whether the ray hit
+    a surface; ``valid`` whether the point receives diffuse indirect light
+    (a hit, facing a reflecting side, with non-zero diffuse reflectance);
+    ``footprint`` the world-space size of one pixel at the hit's depth;
+    ``pos`` the film position at which the sample is accumulated; ``o``,
+    ``d`` the camera ray; ``weight`` the sensor's sampling weight.
+    """
+
+    FIELDS = ('p', 'n', 'ng', 'rho', 'Le', 'hit', 'valid', 'footprint', 'pos',
+              'o', 'd', 'weight')
+
+
+def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
+          hide_emitters: bool = False, centered: bool = False) -> GBuffer:
+    """Cast one camera ray per sample of ``grid`` and record what it hits.
+
+    With ``centered`` every sample sits at its pixel centre (used by
+    :func:`mi_splat.splat.splat_image`); otherwise it is jittered with
+    ``sampler``.
+    """
+    film = sensor.film()
+    idx = dr.arange(mi.UInt32, grid.count)
+    x, y = grid.pixel_of(idx)
+    pixel = mi.Point2f(mi.Float(x), mi.Float(y)) + mi.ScalarVector2f(grid.origin)
+    offset = mi.Vector2f(0.5) if centered else sampler.next_2d()
+    pos_f = pixel + offset
+
+    # Sensor sample space spans the crop window (as in Mitsuba's sample_rays)
+    scale = dr.rcp(mi.ScalarVector2f(grid.crop_size))
+    sample2 = (pos_f - mi.ScalarVector2f(grid.crop_offset)) * scale
+    aperture = mi.Point2f(0.5)
+    if sensor.needs_aperture_sample() and not centered:
+        aperture = sampler.next_2d()
+    ray, weight = sensor.sample_ray_differential(
+        time=sensor.shutter_open(), sample1=0.0, sample2=sample2, sample3=aperture)
+
+    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
+    bsdf = si.bsdf(ray)
+    hit = si.is_valid()
+
+    Le = mi.Spectrum(0.0) if hide_emitters else si.emitter(scene).eval(si)
+    rho = dr.select(hit, bsdf.eval_diffuse_reflectance(si, hit), 0.0)
+
+    front = mi.Frame3f.cos_theta(si.wi) > 0
+    two_sided = mi.has_flag(bsdf.flags(), mi.BSDFFlags.BackSide)
+    valid = hit & (dr.max(rho) > 0) & (front | two_sided)
+    n = dr.select(front, si.sh_frame.n, -si.sh_frame.n)
+    ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
+
+    # World-space size of one pixel at the hit: distance between the ray and
+    # its one-pixel differentials at depth t
+    t = dr.select(hit, si.t, 0.0)
+    p = ray.o + t * ray.d
+    fx = dr.norm(ray.o_x + t * ray.d_x - p)
+    fy = dr.norm(ray.o_y + t * ray.d_y - p)
+    footprint = 0.5 * (fx + fy)
+
+    # With a box filter, accumulate at the pixel itself (as Mitsuba does)
+    pos = pixel if film.rfilter().is_box_filter() else pos_f
+
+    return GBuffer(p=mi.Point3f(dr.select(hit, si.p, 0.0)), n=mi.Vector3f(n),
+                   ng=mi.Vector3f(ng), rho=mi.Color3f(rho), Le=mi.Color3f(Le),
+                   hit=hit, valid=valid, footprint=footprint, pos=pos,
+                   o=mi.Point3f(ray.o), d=mi.Vector3f(ray.d),
+                   weight=mi.Color3f(weight)).eval()

@@ -1,0 +1,396 @@
+"""The ``radiance_cache_splat`` integrator: Radiance Cache Splatting
+(Gautron, Krivanek, Bouatouch, Pattanaik, EGSR 2005) as a Mitsuba 3 plugin."""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import direct, gbuffer, hemisphere, placement, splat
+from .gbuffer import SampleGrid
+from .records import RecordCache
+
+VARIANT = mi.variant()   # the variant this module's class was defined for
+
+
+class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
+    r"""
+    .. _integrator-radiance_cache_splat:
+
+    Radiance cache splatting (:monosp:`radiance_cache_splat`)
+    ---------------------------------------------------------
+
+    .. pluginparameters::
+
+     * - accuracy
+       - |float|
+       - The accuracy a of Eqs. (2)-(4) and (10), in (0, 1]: a record k
+         contributes at p only if its weight w_k(p) >= 1/a, so its sphere of
+         influence has radius a R_k. Smaller is more accurate and makes more
+         records. (Default: 0.15)
+
+     * - max_depth
+       - |int|
+       - Longest path depth, as in Mitsuba's ``path`` (-1 is infinite). 1: only
+         visible emitters; 2: direct light; 3: direct light plus the first
+         indirect diffuse bounce from the records (the paper's setting); larger
+         values let the records gather further bounces with ``path``.
+         (Default: 3)
+
+     * - hemisphere_samples
+       - |int|
+       - Rays per record, stratified as M x 2M cells (rounded to that shape).
+         (Default: 1024)
+
+     * - min_radius, max_radius
+       - |float|
+       - Bounds, in pixels at the record's depth in the view that created it,
+         on a record's splat radius a R_k (screen-space clamping of R_k,
+         Tabellion and Lamorlette 2004). (Default: 2 and 64)
+
+     * - gradients
+       - |bool|
+       - Extrapolate records with their rotational and translational
+         gradients (Eq. 8). (Default: |true|)
+
+     * - emitter_samples
+       - |int|
+       - Direct-light emitter samples per pixel sample, as in Mitsuba's
+         ``direct`` integrator. (Default: 1)
+
+     * - bsdf_samples
+       - |int|
+       - Direct-light BSDF samples per pixel sample. (Default: 1)
+
+     * - hide_emitters
+       - |bool|
+       - Hide directly visible emitters. (Default: |false|)
+
+     * - max_records
+       - |int|
+       - Most records the cache may hold; placement stops there and reports
+         the samples left uncovered (their indirect light is zero).
+         (Default: 500000)
+
+     * - max_passes
+       - |int|
+       - Most placement passes per render. (Default: 64)
+
+    First-bounce diffuse global illumination by irradiance caching without a
+    spatial data structure. Each render follows Algorithm 2 of the paper:
+
+    1. a G-buffer of every image sample by ray casting;
+    2. the records already in the cache are splatted (Algorithm 1) onto a
+       per-sample splat buffer of weighted irradiance and weights;
+    3. placement passes add records where no record meets Eq. (3), compute
+       them by stratified hemisphere sampling (irradiance, harmonic-mean
+       distance, rotational and translational gradients) and splat them;
+    4. the buffer is normalised (Eq. 1), multiplied by the diffuse
+       reflectance, and combined with direct light (emitter and BSDF
+       sampling with MIS) and visible emission.
+
+    Records persist across renders of the same scene (``integrator.cache``);
+    ``integrator.stats`` describes the last render. Glossy and specular lobes
+    receive direct light only.
+
+    .. tabs::
+
+        .. code-tab:: python
+
+            'type': 'radiance_cache_splat',
+            'accuracy': 0.15,
+            'hemisphere_samples': 1024
+    """
+
+    def __init__(self, props=mi.Properties()):
+        super().__init__(props)
+        self.accuracy = _number(props, 'accuracy', 0.15, float, lo=0.0, hi=1.0, lo_open=True)
+        self.max_depth = _number(props, 'max_depth', 3, int, lo=-1)
+        if self.max_depth == 0:
+            raise ValueError("radiance_cache_splat: 'max_depth' must be -1 (infinite) or >= 1")
+        self.hemisphere_samples = _number(props, 'hemisphere_samples', 1024, int, lo=8)
+        self.min_radius = _number(props, 'min_radius', 2.0, float, lo=0.0, lo_open=True)
+        self.max_radius = _number(props, 'max_radius', 64.0, float, lo=self.min_radius)
+        self.gradients = _flag(props, 'gradients', True)
+        self.emitter_samples = _number(props, 'emitter_samples', 1, int, lo=0)
+        self.bsdf_samples = _number(props, 'bsdf_samples', 1, int, lo=0)
+        if self.emitter_samples + self.bsdf_samples == 0:
+            raise ValueError("radiance_cache_splat: 'emitter_samples' and 'bsdf_samples' "
+                             "cannot both be 0")
+        self.hide_emitters = _flag(props, 'hide_emitters', False)
+        self.max_records = _number(props, 'max_records', 500_000, int, lo=1)
+        self.max_passes = _number(props, 'max_passes', 64, int, lo=1)
+
+        self.strat = hemisphere.Stratification.of(self.hemisphere_samples)
+        extra = -1 if self.max_depth == -1 else max(0, self.max_depth - 3)
+        self._path = None
+        if extra != 0:
+            self._path = mi.load_dict({'type': 'path', 'hide_emitters': True,
+                                       'max_depth': -1 if extra < 0 else extra + 1})
+        self.record_settings = hemisphere.RecordSettings(
+            strat=self.strat, accuracy=self.accuracy, min_radius=self.min_radius,
+            max_radius=self.max_radius, extra_bounces=1 if extra != 0 else 0)
+
+        self.cache = RecordCache()
+        self.stats = {}
+        self._scene_key = None
+        self._record_seed = 0
+
+    def to_string(self):
+        return (f'RadianceCacheSplatIntegrator[accuracy={self.accuracy}, '
+                f'max_depth={self.max_depth}, hemisphere={self.strat.M}x{self.strat.N}, '
+                f'records={len(self.cache)}]')
+
+    def aov_names(self):
+        return []
+
+    # =========================================================================
+    #                           Rendering (Algorithm 2)
+    # =========================================================================
+
+    def render(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
+               develop: bool = True, evaluate: bool = True) -> mi.TensorXf:
+        if not develop:
+            raise RuntimeError('radiance_cache_splat: develop=False is not supported')
+        sensor = _sensor(scene, sensor)
+        with dr.suspend_grad():
+            gb, grid, layers = self._render_samples(scene, sensor, seed, spp)
+            film = sensor.film()
+            block = film.create_block()
+            block.set_coalesce(block.coalesce() and grid.spp >= 4)
+            L = layers['rgb']
+            channels = [L.x, L.y, L.z]
+            if mi.has_flag(film.flags(), mi.FilmFlags.Alpha):
+                channels.append(dr.select(gb.hit, 1.0, 0.0))
+            block.put(gb.pos, channels + [mi.Float(1.0)])
+            film.put_block(block)
+            return film.develop()
+
+    def render_layers(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0) -> dict:
+        """Render and return NumPy (H, W, C) images, each developed with the
+        film's reconstruction filter: ``rgb``, ``direct`` (visible emission
+        plus direct light), ``indirect`` (the cached diffuse bounce),
+        ``irradiance`` (normalised splat buffer), ``weight`` (sum of record
+        weights) and ``records`` (record centres projected to pixels, counted)."""
+        sensor = _sensor(scene, sensor)
+        with dr.suspend_grad():
+            gb, grid, layers = self._render_samples(scene, sensor, seed, spp)
+            film = sensor.film()
+            names = ['rgb', 'direct', 'indirect', 'irradiance', 'weight']
+            channels = []
+            for name in names:
+                v = layers[name]
+                channels += [v.x, v.y, v.z] if dr.depth_v(v) > 1 else [v]
+            block = mi.ImageBlock(film.crop_size(), film.crop_offset(), len(channels) + 1,
+                                  film.rfilter())
+            block.put(gb.pos, channels + [mi.Float(1.0)])
+            raw = np.array(block.tensor())
+        raw = raw[..., :-1] / np.maximum(raw[..., -1:], 1e-20)
+        out, c = {}, 0
+        for name in names:
+            width = 1 if name == 'weight' else 3
+            out[name] = raw[..., c:c + width]
+            c += width
+        out['records'] = self._record_count_image(sensor)
+        return out
+
+    def _render_samples(self, scene, sensor, seed, spp):
+        """Algorithm 2 over every sample of the film; returns the G-buffer, the
+        sample grid and per-sample layers (``rgb``, ``direct``, ...)."""
+        timer = _StageTimer()
+        self._bind_scene(scene)
+        film = sensor.film()
+        sampler, spp = self._prepare(sensor, seed, spp)
+        grid = SampleGrid.of(film, spp)
+        cached = len(self.cache)
+
+        with timer('gbuffer'):                                   # Step 1
+            gb = gbuffer.build(scene, sensor, sampler, grid, self.hide_emitters)
+
+        buffer = splat.SplatBuffer(grid.count)
+        pairs = [0]
+
+        def splat_records(records):
+            with timer('splat'):
+                pairs[0] += splat.splat(records, gb, sensor, grid, self.accuracy, buffer)
+
+        def compute(points, pass_index):
+            with timer('records'):
+                return self._compute_records(scene, points, seed)
+
+        result = placement.PlacementResult(None, 0, 0, 0)
+        if self._indirect_enabled:
+            splat_records(self.cache.records)                     # Step 2
+            result = placement.place_parallel(                    # Steps 3 and 4
+                gb, grid, buffer, self.accuracy, compute, splat_records,
+                start_cell=self.max_radius,
+                max_new=max(0, self.max_records - cached), max_passes=self.max_passes)
+            self.cache.append(result.records)
+            if result.uncovered > 0:
+                mi.Log(mi.LogLevel.Warn,
+                       f'radiance_cache_splat: {result.uncovered} samples left without a '
+                       f'record (max_records={self.max_records}, max_passes='
+                       f'{self.max_passes}); their indirect light is zero')
+
+        with timer('direct'):
+            Ld = direct.direct_image(scene, sampler, gb.o, gb.d, self.emitter_samples,
+                                     self.bsdf_samples)
+            dr.eval(Ld)
+
+        with timer('compose'):
+            E = buffer.normalized()                               # Eq. (1)
+            indirect = dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0)  # Eq. (6)
+            direct_part = gb.Le + mi.Color3f(Ld)
+            layers = {'rgb': (direct_part + indirect) * gb.weight,
+                      'direct': direct_part * gb.weight, 'indirect': indirect * gb.weight,
+                      'irradiance': E, 'weight': buffer.w}
+            dr.eval(*layers.values())
+
+        rays = grid.count * (1 + self.emitter_samples + self.bsdf_samples) + result.rays
+        self.stats = {
+            'records': len(self.cache), 'new_records': len(self.cache) - cached,
+            'passes': result.passes, 'uncovered': result.uncovered,
+            'converged': result.uncovered == 0, 'rays': rays,
+            'hemisphere_samples': self.strat.count, 'samples': grid.count,
+            'splat_lanes': pairs[0], 'seconds': timer.seconds(),
+        }
+        return gb, grid, layers
+
+    @property
+    def _indirect_enabled(self) -> bool:
+        return self.max_depth == -1 or self.max_depth >= 3
+
+    def _compute_records(self, scene, points, seed):
+        self._record_seed += 1
+        records, rays = hemisphere.compute_records(
+            scene, points, self.record_settings,
+            seed=(int(seed) * 1000003 + self._record_seed), path_integrator=self._path)
+        if not self.gradients:
+            records.grad_r = dr.zeros(mi.Matrix3f, len(records))
+            records.grad_t = dr.zeros(mi.Matrix3f, len(records))
+        return records, rays
+
+    def _prepare(self, sensor, seed, spp):
+        film = sensor.film()
+        sampler = sensor.sampler().clone()
+        if spp != 0:
+            sampler.set_sample_count(spp)
+        spp = sampler.sample_count()
+        sampler.set_samples_per_wavefront(spp)
+        grid = SampleGrid.of(film, spp)
+        sampler.seed(dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF), grid.count)
+        film.prepare([])
+        return sampler, spp
+
+    # =========================================================================
+    #                               Record cache
+    # =========================================================================
+
+    def clear_cache(self):
+        """Drop all records."""
+        self.cache.clear()
+
+    def _bind_scene(self, scene):
+        """Records are reused across renders of the same scene only."""
+        key = (id(scene), len(scene.shapes()), str(scene.bbox()))
+        if self._scene_key is not None and key != self._scene_key:
+            self.cache.clear()
+        self._scene_key = key
+
+    def splat(self, cache: RecordCache, scene: mi.Scene, sensor=0) -> mi.TensorXf:
+        """The normalised indirect irradiance (H, W, 3) that ``cache``'s records
+        give at one G-buffer point per pixel centre, ``(x + 0.5, y + 0.5) / size``
+        (zero where no record contributes)."""
+        sensor = _sensor(scene, sensor)
+        film = sensor.film()
+        w, h = [int(v) for v in film.crop_size()]
+        offset = tuple(int(v) for v in film.crop_offset())
+        grid = SampleGrid(w, h, 1, offset, offset, (w, h))
+        with dr.suspend_grad():
+            gb = gbuffer.build(scene, sensor, None, grid, centered=True)
+            buffer = splat.SplatBuffer(grid.count)
+            splat.splat(cache.records, gb, sensor, grid, self.accuracy, buffer)
+            E = buffer.normalized()
+            return mi.TensorXf(dr.ravel(E), shape=(h, w, 3))
+
+    def _record_count_image(self, sensor):
+        film = sensor.film()
+        w, h = [int(v) for v in film.crop_size()]
+        img = np.zeros((h, w, 1), np.float32)
+        if len(self.cache) == 0:
+            return img
+        it = dr.zeros(mi.Interaction3f, len(self.cache))
+        it.p = self.cache.records.p
+        ds, _ = sensor.sample_direction(it, mi.Point2f(0.5))
+        local_z = np.array((sensor.world_transform().inverse() @ it.p).z)
+        uv = np.array(ds.uv).T
+        ok = (local_z > 0) & np.all(np.isfinite(uv), axis=1)
+        x = np.floor(uv[ok, 0]).astype(np.int64)
+        y = np.floor(uv[ok, 1]).astype(np.int64)
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        np.add.at(img[..., 0], (y[inside], x[inside]), 1.0)
+        return img
+
+
+# =============================================================================
+#                                   Helpers
+# =============================================================================
+
+class _StageTimer:
+    """Wall-clock seconds per stage, synchronising the device at stage ends
+    (Dr.Jit launches kernels asynchronously)."""
+
+    STAGES = ('gbuffer', 'records', 'splat', 'direct', 'compose')
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.acc = dict.fromkeys(self.STAGES, 0.0)
+
+    @contextmanager
+    def __call__(self, name):
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            dr.sync_thread()
+            self.acc[name] += time.perf_counter() - t
+
+    def seconds(self):
+        dr.sync_thread()
+        return {**self.acc, 'total': time.perf_counter() - self.t0}
+
+
+def _sensor(scene, sensor):
+    if isinstance(sensor, int):
+        sensors = scene.sensors()
+        if not 0 <= sensor < len(sensors):
+            raise IndexError(f'radiance_cache_splat: sensor index {sensor} out of range')
+        return sensors[sensor]
+    return sensor
+
+
+def _number(props, name, default, kind, lo=None, hi=None, lo_open=False):
+    value = props.get(name, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            (kind is int and not float(value).is_integer()):
+        raise ValueError(f"radiance_cache_splat: '{name}' must be "
+                         f"{'an integer' if kind is int else 'a number'}, got {value!r}")
+    value = kind(value)
+    if not np.isfinite(value) or (lo is not None and (value < lo or (lo_open and value == lo))) \
+            or (hi is not None and value > hi):
+        lo_s = '' if lo is None else (f'> {lo}' if lo_open else f'>= {lo}')
+        hi_s = '' if hi is None else f'<= {hi}'
+        raise ValueError(f"radiance_cache_splat: '{name}' must be "
+                         f"{' and '.join(s for s in (lo_s, hi_s) if s)}, got {value!r}")
+    return value
+
+
+def _flag(props, name, default):
+    value = props.get(name, default)
+    if not isinstance(value, bool):
+        raise ValueError(f"radiance_cache_splat: '{name}' must be a boolean, got {value!r}")
+    return value

@@ -1,0 +1,100 @@
+"""Plain struct-of-arrays containers shared by the pipeline stages.
+
+Every stage of the renderer passes its data as a :class:`SoA`: a named set
+of Dr.Jit arrays of equal length (one entry per image sample, per record,
+...).  The helpers here gather, compress, concatenate and convert such sets
+without knowing what they hold, so the stages stay free of bookkeeping.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import numpy as np
+
+
+class SoA:
+    """A named set of Dr.Jit arrays that all have the same number of entries.
+
+    Subclasses list their fields in ``FIELDS``; each field is a Dr.Jit array
+    (``Float``, ``Point3f``, ``Matrix3f``, ...).  The class itself is
+    variant-agnostic: field types are taken from the values it holds.
+    """
+
+    FIELDS: tuple = ()
+
+    def __init__(self, **values):
+        missing = set(self.FIELDS) - set(values)
+        extra = set(values) - set(self.FIELDS)
+        if missing or extra:
+            raise TypeError(f'{type(self).__name__}: missing fields {sorted(missing)}, '
+                            f'unknown fields {sorted(extra)}')
+        for name in self.FIELDS:
+            setattr(self, name, values[name])
+
+    def items(self):
+        return [(name, getattr(self, name)) for name in self.FIELDS]
+
+    def __len__(self) -> int:
+        return dr.width(getattr(self, self.FIELDS[0]))
+
+    def eval(self):
+        """Evaluate all fields in one kernel launch and return ``self``."""
+        dr.eval(*[v for _, v in self.items()])
+        return self
+
+    def gather(self, index, active=True):
+        """The entries ``index`` of every field, as a new set of the same type."""
+        return type(self)(**{name: dr.gather(type(v), v, index, active)
+                             for name, v in self.items()})
+
+    def compress(self, mask):
+        """The entries where ``mask`` is set (order kept)."""
+        index = dr.compress(mask)
+        return self.gather(index), index
+
+    @classmethod
+    def concat(cls, parts):
+        """Concatenate sets of the same type entry-wise."""
+        parts = [p for p in parts if p is not None and len(p) > 0]
+        if not parts:
+            return None
+        if len(parts) == 1:
+            return parts[0]
+        return cls(**{name: _concat([getattr(p, name) for p in parts])
+                      for name in cls.FIELDS})
+
+    def to_numpy(self) -> dict:
+        """Fields as NumPy arrays with the entry index first: ``(K,)``,
+        ``(K, 3)`` for vectors and colours, ``(K, 3, 3)`` for matrices."""
+        out = {}
+        for name, v in self.items():
+            a = np.array(v)
+            if a.ndim == 2:  # (3, K) -> (K, 3)
+                a = a.T
+            elif a.ndim == 3:  # (3, 3, K) -> (K, 3, 3)
+                a = np.moveaxis(a, -1, 0)
+            out[name] = np.ascontiguousarray(a)
+        return out
+
+    @classmethod
+    def from_numpy(cls, types: dict, arrays: dict):
+        """Inverse of :meth:`to_numpy`; ``types`` maps field names to Dr.Jit types."""
+        values = {}
+        for name in cls.FIELDS:
+            a = np.asarray(arrays[name], dtype=np.float32)
+            if a.ndim == 2:
+                a = a.T
+            elif a.ndim == 3:
+                a = np.moveaxis(a, 0, -1)
+            values[name] = types[name](np.ascontiguousarray(a))
+        return cls(**values)
+
+
+def _concat(arrays):
+    """Concatenate Dr.Jit arrays along the entry axis, component-wise for
+    nested (vector, colour, matrix) types."""
+    first = arrays[0]
+    if dr.depth_v(first) == 1:
+        return dr.concat(arrays)
+    t = type(first)
+    return t(*[_concat([a[i] for a in arrays]) for i in range(len(first))])

@@ -1,0 +1,180 @@
+"""Radiance cache splatting (Algorithm 1): records onto the splat buffer.
+
+Each record k can only contribute inside the sphere ``|p - p_k| <= a R_k``
+(Eq. 4).  The sphere's bounding box on the image is enumerated as 16 x 16
+pixel tiles; every (record, tile) pair expands to ``256 * spp`` lanes of one
+kernel, one per sample of the tile, which evaluates the weight (Eq. 2), tests
+it (Eq. 3), extrapolates the record with its gradients (Eq. 8) and
+scatter-adds ``w E'`` and ``w`` into the splat buffer.  The tile indirection
+keeps the expansion cheap: a lane finds its pair with a shift, and only the
+short (record, tile) list needs a binary search.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+from .gbuffer import GBuffer, SampleGrid
+from .records import RecordSet
+
+TILE = 16                 # tile edge in pixels
+W_MAX = 1e4               # weight cap: Eq. (2) is infinite at p = p_k, n = n_k
+BEHIND_TOLERANCE = 0.05   # fraction of a R_k a record may lie in front of p
+MAX_LANES = 1 << 30       # lanes of one splatting kernel launch
+
+
+class SplatBuffer:
+    """Per-sample sums of ``w E'`` (RGB) and of ``w`` (paper, Section 4.1)."""
+
+    def __init__(self, count: int):
+        self.E = [dr.zeros(mi.Float, count) for _ in range(3)]
+        self.w = dr.zeros(mi.Float, count)
+
+    def eval(self):
+        dr.eval(*self.E, self.w)
+        return self
+
+    def normalized(self) -> mi.Color3f:
+        """Eq. (1): weighted sum divided by the sum of weights (zero where no
+        record contributes)."""
+        inv = dr.select(self.w > 0, dr.rcp(self.w), 0.0)
+        return mi.Color3f(self.E[0] * inv, self.E[1] * inv, self.E[2] * inv)
+
+
+# ----------------------------------------------------------------------------
+#                      Bounding boxes of the spheres I_k
+# ----------------------------------------------------------------------------
+
+def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accuracy: float):
+    """Inclusive pixel box (x0, y0, x1, y1) on ``grid`` of each record's sphere
+    of influence, and whether it is non-empty.
+
+    The eight corners of the sphere's bounding cube are projected with the
+    sensor's own projection (``Sensor.sample_direction``); their hull is a
+    conservative box.  A sphere reaching behind the camera plane gets the
+    whole grid.  Sensors with an aperture get the whole grid too: a point's
+    image is not a single position there.
+    """
+    K = len(records)
+    r = accuracy * records.R
+    gw, gh = grid.width, grid.height
+    shift = mi.ScalarVector2f(grid.crop_offset) - mi.ScalarVector2f(grid.origin)
+    lo = mi.Vector2f(dr.inf)
+    hi = mi.Vector2f(-dr.inf)
+    behind = mi.Bool(sensor.needs_aperture_sample())
+    to_local = sensor.world_transform().inverse()
+    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
+    it = dr.zeros(mi.Interaction3f, K)
+    for corner in range(8):  # the cube's corners
+        sign = mi.ScalarVector3f([1.0 if corner & (1 << a) else -1.0 for a in range(3)])
+        it.p = records.p + r * sign
+        behind |= (to_local @ it.p).z <= near
+        ds, _ = sensor.sample_direction(it, mi.Point2f(0.5))
+        uv = ds.uv + shift
+        lo = dr.minimum(lo, uv)
+        hi = dr.maximum(hi, uv)
+    x0 = dr.select(behind, 0, dr.clip(mi.Int32(dr.floor(lo.x)) - 1, 0, gw - 1))
+    y0 = dr.select(behind, 0, dr.clip(mi.Int32(dr.floor(lo.y)) - 1, 0, gh - 1))
+    x1 = dr.select(behind, gw - 1, dr.clip(mi.Int32(dr.floor(hi.x)) + 1, -1, gw - 1))
+    y1 = dr.select(behind, gh - 1, dr.clip(mi.Int32(dr.floor(hi.y)) + 1, -1, gh - 1))
+    inside = behind | ((hi.x >= -1) & (hi.y >= -1) & (lo.x <= gw + 1) & (lo.y <= gh + 1))
+    nonempty = inside & (x1 >= x0) & (y1 >= y0) & dr.isfinite(r)
+    return x0, y0, x1, y1, nonempty
+
+
+# ----------------------------------------------------------------------------
+#                       Algorithm 1, one kernel per batch
+# ----------------------------------------------------------------------------
+
+def record_weight(p, n, pk, nk, Rk):
+    """Eq. (2): w_k(p) = 1 / (|p - p_k| / R_k + sqrt(1 - n . n_k)), capped."""
+    err = dr.norm(p - pk) / Rk + dr.safe_sqrt(1.0 - dr.dot(n, nk))
+    return dr.rcp(dr.maximum(err, 1.0 / W_MAX))
+
+
+def extrapolate(E, grad_r, grad_t, p, n, pk, nk):
+    """Eq. (8): E'_k = E_k + grad_r (n_k x n) + grad_t (p - p_k), never negative."""
+    dE = grad_r @ dr.cross(nk, n) + grad_t @ mi.Vector3f(p - pk)
+    return dr.maximum(E + mi.Color3f(dE), 0.0)
+
+
+def contributes(w, p, n, pk, nk, Rk, accuracy):
+    """Eq. (3), w >= 1/a, and Ward's test that the record does not lie in front
+    of the tangent plane at p (which would leak light from occluders)."""
+    front = dr.dot(p - pk, 0.5 * (n + nk)) < -BEHIND_TOLERANCE * accuracy * Rk
+    return (w >= 1.0 / accuracy) & ~front
+
+
+def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: SampleGrid,
+          accuracy: float, buffer: SplatBuffer) -> int:
+    """Accumulate ``records`` into ``buffer`` (in place); return the number of
+    (record, sample) lanes evaluated."""
+    if records is None or len(records) == 0:
+        return 0
+    K = len(records)
+    x0, y0, x1, y1, nonempty = project_boxes(records, sensor, grid, accuracy)
+    tx0, ty0 = x0 // TILE, y0 // TILE
+    ntx = dr.select(nonempty, x1 // TILE - tx0 + 1, 0)
+    nty = dr.select(nonempty, y1 // TILE - ty0 + 1, 0)
+    count = mi.UInt32(ntx * nty)
+    offsets = dr.prefix_sum(count)  # exclusive
+    dr.eval(x0, y0, x1, y1, offsets, count)
+    total = int(offsets[K - 1]) + int(count[K - 1])
+    if total == 0:
+        return 0
+
+    # (record, tile) pairs: owner record by binary search over the offsets
+    q = dr.arange(mi.UInt32, total)
+    rec = mi.UInt32(dr.binary_search(0, K, lambda i: dr.gather(mi.UInt32, offsets, i) <= q) - 1)
+    t = q - dr.gather(mi.UInt32, offsets, rec)
+    n_x = mi.UInt32(dr.maximum(dr.gather(mi.Int32, ntx, rec), 1))
+    t_y = t // n_x
+    tile_x = dr.gather(mi.Int32, tx0, rec) + mi.Int32(t - t_y * n_x)
+    tile_y = dr.gather(mi.Int32, ty0, rec) + mi.Int32(t_y)
+    dr.eval(rec, tile_x, tile_y)
+
+    per_pair = TILE * TILE * grid.spp
+    pairs_per_launch = max(1, MAX_LANES // per_pair)
+    for start in range(0, total, pairs_per_launch):
+        n_pairs = min(pairs_per_launch, total - start)
+        _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y,
+                     (x0, y0, x1, y1), start, n_pairs)
+    buffer.eval()
+    return total * per_pair
+
+
+def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
+                 start, n_pairs):
+    spp = grid.spp
+    per_pair = TILE * TILE * spp
+    lane = dr.arange(mi.UInt32, n_pairs * per_pair)
+    pair_local = lane // per_pair
+    pair = pair_local + dr.opaque(mi.UInt32, start)
+    within = lane - pair_local * per_pair
+    pix = within // spp if spp > 1 else within
+    s = within - pix * spp
+    k = dr.gather(mi.UInt32, rec, pair)
+    px = dr.gather(mi.Int32, tile_x, pair) * TILE + mi.Int32(pix & (TILE - 1))
+    py = dr.gather(mi.Int32, tile_y, pair) * TILE + mi.Int32(pix >> 4)
+    x0, y0, x1, y1 = [dr.gather(mi.Int32, b, k) for b in box]
+    active = (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+
+    sample = mi.UInt32(py * grid.width + px) * spp + s
+    active &= dr.gather(mi.Bool, gb.valid, sample, active)
+    p = dr.gather(mi.Point3f, gb.p, sample, active)
+    n = dr.gather(mi.Vector3f, gb.n, sample, active)
+
+    pk = dr.gather(mi.Point3f, records.p, k, active)
+    nk = dr.gather(mi.Vector3f, records.n, k, active)
+    Rk = dr.gather(mi.Float, records.R, k, active)
+    w = record_weight(p, n, pk, nk, Rk)                      # Eq. (2)
+    active &= contributes(w, p, n, pk, nk, Rk, accuracy)     # Eq. (3)
+    E = extrapolate(dr.gather(mi.Color3f, records.E, k, active),       # Eq. (8)
+                    dr.gather(mi.Matrix3f, records.grad_r, k, active),
+                    dr.gather(mi.Matrix3f, records.grad_t, k, active), p, n, pk, nk)
+
+    mode = dr.ReduceMode.Expand if dr.backend_v(w) == dr.JitBackend.LLVM else dr.ReduceMode.Auto
+    for c in range(3):
+        dr.scatter_reduce(dr.ReduceOp.Add, buffer.E[c], w * E[c], sample, active, mode=mode)
+    dr.scatter_reduce(dr.ReduceOp.Add, buffer.w, w, sample, active, mode=mode)
