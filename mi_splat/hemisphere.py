@@ -79,10 +79,10 @@ def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator):
     """Radiance arriving along hemisphere rays, *excluding* emission at the hit.
 
     First bounce: direct light reflected at the hit (NEE).  With
-    ``extra_bounces > 0`` the light reflected after further bounces is added by
-    tracing a BSDF-sampled path from the hit with Mitsuba's ``path``
-    integrator, whose ``hide_emitters`` drops exactly the emission at the next
-    vertex (already counted by the NEE above), so nothing is counted twice.
+    ``extra_bounces > 0`` the light reflected after further bounces is added:
+    a BSDF-sampled ray leaves the hit, Mitsuba's ``path`` integrator gives the
+    radiance along it, and the emission at its first vertex (light the NEE
+    above has already counted) is subtracted exactly.
     """
     si = scene.ray_intersect(ray)
     hit = si.is_valid()
@@ -92,9 +92,11 @@ def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator):
         bs, weight = bsdf.sample(mi.BSDFContext(), si, sampler.next_1d(hit),
                                  sampler.next_2d(hit), hit)
         follow = hit & (bs.pdf > 0)
-        L_next, _, _ = path_integrator.sample(scene, sampler, si.spawn_ray(si.to_world(bs.wo)),
-                                              None, follow)
-        L += dr.select(follow, weight * L_next, 0.0)
+        ray_next = si.spawn_ray(si.to_world(bs.wo))
+        si_next = scene.ray_intersect(ray_next, follow)
+        Le_next = si_next.emitter(scene).eval(si_next, follow)
+        L_next, _, _ = path_integrator.sample(scene, sampler, ray_next, None, follow)
+        L += dr.select(follow, weight * (L_next - Le_next), 0.0)
     return L, dr.select(hit, si.t, dr.inf), hit
 
 

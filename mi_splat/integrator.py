@@ -80,6 +80,12 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
        - |int|
        - Most placement passes per render. (Default: 64)
 
+     * - placement
+       - |string|
+       - ``'parallel'``: passes of well-separated records computed in batches;
+         ``'sequential'``: the paper's pixel-by-pixel scan, one record at a
+         time (a reference for small images only). (Default: ``'parallel'``)
+
     First-bounce diffuse global illumination by irradiance caching without a
     spatial data structure. Each render follows Algorithm 2 of the paper:
 
@@ -124,12 +130,16 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.hide_emitters = _flag(props, 'hide_emitters', False)
         self.max_records = _number(props, 'max_records', 500_000, int, lo=1)
         self.max_passes = _number(props, 'max_passes', 64, int, lo=1)
+        self.placement = props.get('placement', 'parallel')
+        if self.placement not in ('parallel', 'sequential'):
+            raise ValueError("radiance_cache_splat: 'placement' must be 'parallel' or "
+                             f"'sequential', got {self.placement!r}")
 
         self.strat = hemisphere.Stratification.of(self.hemisphere_samples)
         extra = -1 if self.max_depth == -1 else max(0, self.max_depth - 3)
         self._path = None
         if extra != 0:
-            self._path = mi.load_dict({'type': 'path', 'hide_emitters': True,
+            self._path = mi.load_dict({'type': 'path',
                                        'max_depth': -1 if extra < 0 else extra + 1})
         self.record_settings = hemisphere.RecordSettings(
             strat=self.strat, accuracy=self.accuracy, min_radius=self.min_radius,
@@ -225,10 +235,14 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         result = placement.PlacementResult(None, 0, 0, 0)
         if self._indirect_enabled:
             splat_records(self.cache.records)                     # Step 2
-            result = placement.place_parallel(                    # Steps 3 and 4
-                gb, grid, buffer, self.accuracy, compute, splat_records,
-                start_cell=self.max_radius,
-                max_new=max(0, self.max_records - cached), max_passes=self.max_passes)
+            max_new = max(0, self.max_records - cached)
+            if self.placement == 'parallel':                      # Steps 3 and 4
+                result = placement.place_parallel(
+                    gb, grid, buffer, self.accuracy, compute, splat_records,
+                    start_cell=self.max_radius, max_new=max_new, max_passes=self.max_passes)
+            else:
+                result = placement.place_sequential(
+                    gb, grid, buffer, self.accuracy, compute, splat_records, max_new)
             self.cache.append(result.records)
             if result.uncovered > 0:
                 mi.Log(mi.LogLevel.Warn,
@@ -237,9 +251,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                        f'{self.max_passes}); their indirect light is zero')
 
         with timer('direct'):
-            Ld = direct.direct_image(scene, sampler, gb.o, gb.d, self.emitter_samples,
-                                     self.bsdf_samples)
-            dr.eval(Ld)
+            Ld = mi.Color3f(0.0)
+            if self.max_depth == -1 or self.max_depth >= 2:
+                Ld = direct.direct_image(scene, sampler, gb.o, gb.d, self.emitter_samples,
+                                         self.bsdf_samples)
+                dr.eval(Ld)
 
         with timer('compose'):
             E = buffer.normalized()                               # Eq. (1)
@@ -250,7 +266,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                       'irradiance': E, 'weight': buffer.w}
             dr.eval(*layers.values())
 
-        rays = grid.count * (1 + self.emitter_samples + self.bsdf_samples) + result.rays
+        direct_rays = self.emitter_samples + self.bsdf_samples if self.max_depth != 1 else 0
+        rays = grid.count * (1 + direct_rays) + result.rays
         self.stats = {
             'records': len(self.cache), 'new_records': len(self.cache) - cached,
             'passes': result.passes, 'uncovered': result.uncovered,

@@ -134,7 +134,7 @@ def place_sequential(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accurac
         if todo.size == 0:
             break
         cursor += int(todo[0])
-        records, r = compute(_points(gb, mi.UInt32([cursor])), len(new))
+        records, r = compute(_points(gb, dr.opaque(mi.UInt32, cursor, 1)), len(new))
         splat_new(records)
         new.append(records)
         rays += r

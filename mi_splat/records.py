@@ -40,8 +40,9 @@ class RecordSet(SoA):
                 'grad_r': mi.Matrix3f, 'grad_t': mi.Matrix3f}
 
     @classmethod
-    def from_numpy(cls, arrays):
-        return super().from_numpy(cls.types(), arrays)
+    def from_arrays(cls, arrays):
+        """Records from NumPy arrays shaped as :meth:`to_numpy` returns them."""
+        return cls.from_numpy(cls.types(), arrays)
 
 
 class RecordCache:
@@ -89,9 +90,9 @@ class RecordCache:
             arrays = {k: f[k] for k in RecordSet.FIELDS}
         if arrays['R'].shape[0] == 0:
             return cls()
-        return cls(RecordSet.from_numpy(arrays))
+        return cls(RecordSet.from_arrays(arrays))
 
     @classmethod
     def from_numpy(cls, arrays: dict) -> 'RecordCache':
         """Build a cache from arrays shaped as :meth:`to_numpy` returns them."""
-        return cls(RecordSet.from_numpy(arrays))
+        return cls(RecordSet.from_arrays(arrays))

@@ -60,8 +60,15 @@ class SoA:
             return None
         if len(parts) == 1:
             return parts[0]
-        return cls(**{name: _concat([getattr(p, name) for p in parts])
-                      for name in cls.FIELDS})
+        if len(parts) == 2:
+            return cls(**{name: _concat([getattr(p, name) for p in parts])
+                          for name in cls.FIELDS})
+        # Many parts: join on the host.  A Dr.Jit concatenation of n arrays is
+        # one kernel with n inputs, compiled anew for every n.
+        types = {name: type(v) for name, v in parts[0].items()}
+        arrays = [p.to_numpy() for p in parts]
+        return cls.from_numpy(types, {name: np.concatenate([a[name] for a in arrays])
+                                      for name in cls.FIELDS})
 
     def to_numpy(self) -> dict:
         """Fields as NumPy arrays with the entry index first: ``(K,)``,

@@ -88,8 +88,12 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
 # ----------------------------------------------------------------------------
 
 def record_weight(p, n, pk, nk, Rk):
-    """Eq. (2): w_k(p) = 1 / (|p - p_k| / R_k + sqrt(1 - n . n_k)), capped."""
-    err = dr.norm(p - pk) / Rk + dr.safe_sqrt(1.0 - dr.dot(n, nk))
+    """Eq. (2): w_k(p) = 1 / (|p - p_k| / R_k + sqrt(1 - n . n_k)), capped.
+
+    For unit normals ``1 - n . n_k = |n - n_k|^2 / 2``; the latter keeps its
+    precision in float32 when the normals are nearly equal, where
+    ``1 - n . n_k`` cancels and its square root would amplify the error."""
+    err = dr.norm(p - pk) / Rk + dr.norm(n - nk) * dr.sqrt(0.5)
     return dr.rcp(dr.maximum(err, 1.0 / W_MAX))
 
 

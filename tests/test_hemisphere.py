@@ -1,0 +1,94 @@
+"""Record computation: gradients against finite differences of the record
+estimator, and the gradient limit."""
+
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from conftest import cornell, splat_integrator
+from mi_splat.hemisphere import RecordPoints, RecordSettings, Stratification, compute_records
+
+T = mi.ScalarTransform4f
+
+
+@pytest.fixture(scope='module')
+def wall_scene():
+    """A floor (y = 0) beside a coloured wall (x = 1) lit by a point light:
+    the floor's indirect irradiance grows towards the wall and when its
+    normal tilts towards the wall."""
+    return mi.load_dict({
+        'type': 'scene',
+        'floor': {'type': 'rectangle', 'to_world': T().rotate([1, 0, 0], -90).scale(5),
+                  'bsdf': {'type': 'diffuse'}},
+        'wall': {'type': 'rectangle',
+                 'to_world': T().translate([1, 0.5, 0]).rotate([0, 1, 0], -90).scale([2, 0.5, 2]),
+                 'bsdf': {'type': 'diffuse',
+                          'reflectance': {'type': 'rgb', 'value': [0.8, 0.5, 0.2]}}},
+        'light': {'type': 'point', 'position': [0.3, 1.0, 0.0],
+                  'intensity': {'type': 'rgb', 'value': 5.0}}})
+
+
+# Screen-space clamping is neutralised (footprint 1, a = 1) except for a
+# maximum R of 0.3, which keeps the gradient limit |grad_t| R <= E inactive.
+SETTINGS = RecordSettings(Stratification(64, 128), accuracy=1.0, min_radius=1e-6,
+                          max_radius=0.3)
+
+
+def record(scene, p, n, seed):
+    pts = RecordPoints(mi.Point3f(*map(float, p)), mi.Vector3f(*map(float, n)),
+                       mi.Vector3f(0, 1, 0), mi.Float(1.0))
+    return compute_records(scene, pts, SETTINGS, seed)[0].to_numpy()
+
+
+def test_gradients_match_finite_differences(wall_scene):
+    """Same seed = same stratified jitter (common random numbers), so the
+    central differences of E differentiate the estimator itself."""
+    p0, n0, h = np.array([0.2, 0.0, 0.3]), np.array([0.0, 1.0, 0.0]), 0.03
+    tangent = [np.array([1.0, 0, 0]), np.array([0, 0, 1.0])]
+    grad_t, grad_r, fd_t, fd_r = [], [], [], []
+    for seed in range(16):
+        base = record(wall_scene, p0, n0, seed)
+        assert np.all(np.linalg.norm(base['grad_t'][0], axis=1) * base['R'][0]
+                      < base['E'][0])  # the limit does not interfere
+        grad_t.append(base['grad_t'][0][:, [0, 2]])
+        grad_r.append(base['grad_r'][0][:, [0, 2]])
+        ft, fr = [], []
+        for a in tangent:
+            E = lambda p, n: record(wall_scene, p, n, seed)['E'][0]
+            ft.append((E(p0 + h * a, n0) - E(p0 - h * a, n0)) / (2 * h))
+            # rotate the normal about the tangent axis a by +-h:
+            # (n_k x n) . grad_r = h a . grad_r
+            rot = lambda s: (n0 + s * np.cross(a, n0)) / np.linalg.norm(n0 + s * np.cross(a, n0))
+            fr.append((E(p0, rot(h)) - E(p0, rot(-h))) / (2 * h))
+        fd_t.append(np.array(ft).T)
+        fd_r.append(np.array(fr).T)
+    for analytic, fd in ((grad_t, fd_t), (grad_r, fd_r)):
+        g, f = np.mean(analytic, 0), np.mean(fd, 0)
+        assert np.linalg.norm(f[0]) > 0.1           # a real gradient to compare
+        rel = np.linalg.norm(g - f, axis=1) / np.linalg.norm(f, axis=1)
+        assert np.all(rel < 0.06), (g, f)
+
+
+def test_gradient_limit():
+    """|grad_t,c| R <= E_c for every record (Eq. 8 stays within a fraction a)."""
+    integ = splat_integrator(accuracy=0.2, hemisphere_samples=128, min_radius=2,
+                             max_radius=10)
+    scene = cornell(48)
+    mi.render(scene, integrator=integ, spp=1)
+    rec = integ.cache.to_numpy()
+    lhs = np.linalg.norm(rec['grad_t'], axis=2) * rec['R'][:, None]
+    assert np.all(lhs <= rec['E'] * (1 + 1e-4) + 1e-7)
+    assert np.all(np.isfinite(rec['R'])) and np.all(rec['R'] > 0)
+
+
+def test_radius_clamped_to_pixel_bounds(wall_scene):
+    """a R_k lies within [min_radius, max_radius] pixel footprints."""
+    settings = RecordSettings(Stratification(8, 16), accuracy=0.5, min_radius=2, max_radius=10)
+    x = np.linspace(-0.9, 0.995, 64)
+    pts = RecordPoints(mi.Point3f(mi.Float(x), 0.0, 0.0), mi.Vector3f(0, 1, 0),
+                       mi.Vector3f(0, 1, 0), mi.Float(np.full(64, 0.05)))
+    R = compute_records(wall_scene, pts, settings, seed=1)[0].to_numpy()['R']
+    aR_pixels = 0.5 * R / 0.05
+    assert np.all(aR_pixels >= 2 - 1e-4) and np.all(aR_pixels <= 10 + 1e-4)
+    assert aR_pixels.min() == pytest.approx(2)      # near the wall: clamped
+    assert aR_pixels.max() > 2
