@@ -46,11 +46,17 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
        - Rays per record, stratified as M x 2M cells (rounded to that shape).
          (Default: 1024)
 
-     * - min_radius, max_radius
+     * - min_radius
        - |float|
-       - Bounds, in pixels at the record's depth in the view that created it,
-         on a record's splat radius a R_k (screen-space clamping of R_k,
-         Tabellion and Lamorlette 2004). (Default: 2 and 64)
+       - Smallest splat radius a R_k of a record, in pixels at the record's
+         depth in the view that created it (screen-space clamping of R_k,
+         Tabellion and Lamorlette 2004): it bounds the record count in
+         concave corners, where R_k tends to zero. (Default: 2)
+
+     * - max_radius
+       - |float|
+       - Largest splat radius a R_k in pixels; it keeps open regions from
+         being covered by a few blotchy records. (Default: 64)
 
      * - gradients
        - |bool|
@@ -150,6 +156,14 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self._scene_key = None
         self._record_seed = 0
 
+    PARAMETERS = ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
+                  'gradients', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
+                  'max_records', 'max_passes', 'placement')
+
+    def parameters(self) -> dict:
+        """The plugin's parameters, as a dict ``mi.load_dict`` accepts."""
+        return {name: getattr(self, name) for name in self.PARAMETERS}
+
     def to_string(self):
         return (f'RadianceCacheSplatIntegrator[accuracy={self.accuracy}, '
                 f'max_depth={self.max_depth}, hemisphere={self.strat.M}x{self.strat.N}, '
@@ -239,7 +253,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             if self.placement == 'parallel':                      # Steps 3 and 4
                 result = placement.place_parallel(
                     gb, grid, buffer, self.accuracy, compute, splat_records,
-                    start_cell=self.max_radius, max_new=max_new, max_passes=self.max_passes)
+                    start_cell=self.max_radius, max_new=max_new, max_passes=self.max_passes,
+                    timer=timer)
             else:
                 result = placement.place_sequential(
                     gb, grid, buffer, self.accuracy, compute, splat_records, max_new)
@@ -361,7 +376,7 @@ class _StageTimer:
     """Wall-clock seconds per stage, synchronising the device at stage ends
     (Dr.Jit launches kernels asynchronously)."""
 
-    STAGES = ('gbuffer', 'records', 'splat', 'direct', 'compose')
+    STAGES = ('gbuffer', 'pick', 'records', 'splat', 'direct', 'compose')
 
     def __init__(self):
         self.t0 = time.perf_counter()

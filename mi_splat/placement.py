@@ -15,6 +15,7 @@ tests (small images only: it launches kernels per record).
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from typing import Callable
 
@@ -53,26 +54,29 @@ def _points(gb: GBuffer, index) -> RecordPoints:
 
 def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy: float,
                    compute: Callable, splat_new: Callable, start_cell: float,
-                   max_new: int, max_passes: int) -> PlacementResult:
+                   max_new: int, max_passes: int, timer=None) -> PlacementResult:
     """Passes of (pick well-separated uncovered samples, compute, splat).
 
     ``compute(points, pass_index) -> (RecordSet, rays)`` builds records and
     ``splat_new(records)`` accumulates them into ``buffer``.  ``start_cell`` is
     the first pass's minimum spacing in pixels (the largest splat radius).
+    ``timer(name)``, a context manager, times the picking as stage ``'pick'``.
     """
+    timer = timer or (lambda name: contextlib.nullcontext())
     idx = dr.arange(mi.UInt32, grid.count)
     x, y = grid.pixel_of(idx)
     pos = mi.Point2f(mi.Float(x), mi.Float(y))
     new, rays, passes, cell = [], 0, 0, float(start_cell)
     made = 0
     while True:
-        uncovered = uncovered_mask(gb, buffer, accuracy)
-        left = int(dr.count(uncovered)[0])
-        if left == 0 or passes >= max_passes or made >= max_new:
-            break
-        chosen = _pick(pos, x, y, idx, uncovered, grid, max(1, int(cell)), passes)
-        if dr.width(chosen) > max_new - made:
-            chosen = dr.gather(mi.UInt32, chosen, dr.arange(mi.UInt32, max_new - made))
+        with timer('pick'):
+            uncovered = uncovered_mask(gb, buffer, accuracy)
+            left = int(dr.count(uncovered)[0])
+            if left == 0 or passes >= max_passes or made >= max_new:
+                break
+            chosen = _pick(pos, x, y, idx, uncovered, grid, max(1, int(cell)), passes)
+            if dr.width(chosen) > max_new - made:
+                chosen = dr.gather(mi.UInt32, chosen, dr.arange(mi.UInt32, max_new - made))
         records, r = compute(_points(gb, chosen), passes)
         splat_new(records)
         new.append(records)

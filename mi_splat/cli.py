@@ -1,0 +1,77 @@
+"""Command line: ``python -m mi_splat render SCENE.xml -o out.exr``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog='python -m mi_splat',
+                                description='Radiance Cache Splatting for Mitsuba 3')
+    p.add_argument('--variant', default='llvm_ad_rgb',
+                   help='Mitsuba variant (a JIT RGB variant, default llvm_ad_rgb)')
+    sub = p.add_subparsers(dest='command', required=True)
+    r = sub.add_parser('render', help='render a scene with radiance_cache_splat')
+    r.add_argument('scene', help='Mitsuba XML scene file')
+    r.add_argument('-o', '--output', required=True,
+                   help='output EXR (a tonemapped PNG is written beside it)')
+    r.add_argument('--accuracy', type=float, help='accuracy a (default: the scene\'s, or 0.15)')
+    r.add_argument('--spp', type=int, help='samples per pixel (default: the scene\'s sampler)')
+    r.add_argument('--res', type=int, help='resolution, for scenes with a "res" parameter')
+    r.add_argument('--hemisphere-samples', type=int, help='rays per record')
+    r.add_argument('--emitter-samples', type=int, help='direct-light samples per pixel sample')
+    r.add_argument('--max-depth', type=int, help='path depth (3: first bounce)')
+    r.add_argument('--seed', type=int, default=0)
+    r.add_argument('--records', help='also save the record cache (.npz)')
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    import mitsuba as mi
+    try:
+        mi.set_variant(args.variant)
+    except Exception as e:  # noqa: BLE001
+        print(f'error: cannot set variant {args.variant!r}: {e}', file=sys.stderr)
+        return 2
+    import mi_splat  # noqa: F401  (registers the plugin)
+    if args.command == 'render':
+        return _render(args)
+    return 2
+
+
+def _render(args) -> int:
+    import mitsuba as mi
+
+    from .integrator import RadianceCacheSplatIntegrator
+    from .io import write_exr, write_png
+
+    params = {} if args.res is None else {'res': args.res}
+    scene = mi.load_file(args.scene, **params)
+    integrator = scene.integrator()
+    overrides = {k: v for k, v in {
+        'accuracy': args.accuracy, 'hemisphere_samples': args.hemisphere_samples,
+        'emitter_samples': args.emitter_samples, 'max_depth': args.max_depth}.items()
+        if v is not None}
+    if not isinstance(integrator, RadianceCacheSplatIntegrator) or overrides:
+        base = integrator.parameters() if isinstance(integrator, RadianceCacheSplatIntegrator) \
+            else {}
+        integrator = mi.load_dict({'type': 'radiance_cache_splat', **base, **overrides})
+
+    layers = integrator.render_layers(scene, seed=args.seed, spp=args.spp or 0)
+    out = pathlib.Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_exr(out, layers)
+    png = out.with_suffix('.png')
+    write_png(png, layers['rgb'])
+    if args.records:
+        integrator.cache.save(args.records)
+    stats = integrator.stats
+    print(f'{args.scene}: {layers["rgb"].shape[1]}x{layers["rgb"].shape[0]}, '
+          f'{stats["samples"]} samples, accuracy {integrator.accuracy}')
+    print(json.dumps(stats, indent=2, default=float))
+    print(f'wrote {out} and {png}')
+    return 0

@@ -1,0 +1,52 @@
+"""Writing results: multi-channel EXR (OpenEXR) and tonemapped PNG."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+LAYER_ORDER = ('rgb', 'direct', 'indirect', 'irradiance', 'weight', 'records')
+
+
+def write_exr(path, layers: dict):
+    """Write (H, W, C) float images as one EXR: ``rgb`` as R, G, B, other
+    3-channel layers as ``<name>.R/G/B``, 1-channel layers as ``<name>``."""
+    import OpenEXR
+
+    channels = {}
+    for name in sorted(layers, key=lambda n: LAYER_ORDER.index(n) if n in LAYER_ORDER else 99):
+        img = np.asarray(layers[name], dtype=np.float32)
+        if img.ndim == 2:
+            img = img[..., None]
+        if img.shape[-1] == 3:
+            prefix = '' if name == 'rgb' else f'{name}.'
+            for c, suffix in enumerate('RGB'):
+                channels[prefix + suffix] = np.ascontiguousarray(img[..., c])
+        elif img.shape[-1] == 1:
+            channels[name] = np.ascontiguousarray(img[..., 0])
+        else:
+            raise ValueError(f'write_exr: layer {name!r} has {img.shape[-1]} channels')
+    header = {'compression': OpenEXR.ZIP_COMPRESSION, 'type': OpenEXR.scanlineimage}
+    # OpenEXR replaces the arrays in the dict it is given: hand it a copy
+    with OpenEXR.File(header, dict(channels)) as f:
+        f.write(str(path))
+
+
+def read_exr(path) -> dict:
+    """Channels of an EXR file as a dict of (H, W) float arrays."""
+    import OpenEXR
+
+    with OpenEXR.File(str(path), separate_channels=True) as f:
+        return {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+
+
+def write_png(path, rgb):
+    """Tonemap linear RGB (clamp, sRGB curve) and write an 8-bit PNG."""
+    import mitsuba as mi
+
+    img = np.clip(np.nan_to_num(np.asarray(rgb, dtype=np.float32)), 0, None)
+    bmp = mi.Bitmap(img, pixel_format=mi.Bitmap.PixelFormat.RGB)
+    bmp = bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
+    pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
+    bmp.write(str(path))

@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# mi_splat: one entry point that sets itself up on a fresh Debian/Ubuntu machine.
+#
+#   ./run.sh demo [ARGS]    render scenes/cornell_box.xml to out/cornell_box.{exr,png}
+#                           (ARGS go to `python -m mi_splat render`, e.g. --res 1000)
+#   ./run.sh test [ARGS]    run the test suite (ARGS go to pytest)
+#   ./run.sh bench [ARGS]   run benchmarks/cornell_box.py
+#   ./run.sh setup          only install: libLLVM >= 16, .venv, the package
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")"
+
+as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
+apt_updated=""
+apt_install() {
+    [ -n "$apt_updated" ] || { as_root apt-get update -qq; apt_updated=1; }
+    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "$@" >/dev/null
+}
+
+setup() {
+    # Dr.Jit's LLVM backend needs a shared libLLVM >= 16 (LLVM 14/15 crash on
+    # the first kernel with "Cannot select ... fminimum").
+    if ! ldconfig -p | grep -qE 'libLLVM(-|\.so\.)(1[6-9]|[2-9][0-9])'; then
+        echo "[setup] installing a shared libLLVM >= 16" >&2
+        [ -n "$apt_updated" ] || { as_root apt-get update -qq; apt_updated=1; }
+        for v in 19 18 17 16; do
+            if apt-cache show "libllvm$v" >/dev/null 2>&1; then apt_install "libllvm$v"; break; fi
+        done
+    fi
+    if ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
+        echo "[setup] installing python3-venv" >&2
+        apt_install python3-venv
+    fi
+    [ -x .venv/bin/python ] || python3 -m venv .venv
+    # (Re)install when pyproject.toml changes
+    stamp=.venv/.mi_splat-installed
+    want=$(sha1sum pyproject.toml | cut -d' ' -f1)
+    if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+        echo "[setup] installing mi_splat and its dependencies into .venv" >&2
+        .venv/bin/python -m pip install -q --upgrade pip >/dev/null
+        .venv/bin/python -m pip install -q -e ".[eval,test]"
+        echo "$want" > "$stamp"
+    fi
+}
+
+cmd=${1:-help}; shift || true
+case "$cmd" in
+    setup) setup ;;
+    demo)  setup; exec .venv/bin/python -m mi_splat render scenes/cornell_box.xml \
+                       -o out/cornell_box.exr "$@" ;;
+    test)  setup; exec .venv/bin/python -m pytest -q "$@" ;;
+    bench) setup; exec .venv/bin/python benchmarks/cornell_box.py "$@" ;;
+    *)     sed -n '2,9p' "$0"; exit 2 ;;
+esac
