@@ -123,72 +123,55 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
     return RecordSet.concat(parts), rays
 
 
+def _jitter(cell_index, seed):
+    """Deterministic stratification jitter of one hemisphere sample (a hash of
+    its index), so the reduction can re-derive the sample's direction."""
+    return mi.Point2f(mi.sample_tea_float32(cell_index, seed, 4),
+                      mi.sample_tea_float32(cell_index, seed ^ 0x9E3779B9, 4))
+
+
+def _cell_direction(j, k, u, M, N):
+    """Local direction of the jittered sample in cell (j, k): cosine-distributed,
+    ``sin^2 theta = (j + u_x) / M``, ``phi = 2 pi (k + u_y) / N``."""
+    sin2 = (mi.Float(j) + u.x) / M
+    sin_t, cos_t = dr.safe_sqrt(sin2), dr.safe_sqrt(1.0 - sin2)
+    sin_p, cos_p = dr.sincos(dr.two_pi * (mi.Float(k) + u.y) / N)
+    return sin_t, cos_t, sin_p, cos_p
+
+
 def _compute_chunk(scene, points, settings, seed, path_integrator):
     M, N = settings.strat.M, settings.strat.N
     S = M * N
     K = dr.width(points.p)
+    seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
     sampler = mi.load_dict({'type': 'independent'})
-    sampler.seed(dr.opaque(mi.UInt32, seed & 0xFFFFFFFF), K * S)
+    sampler.seed(seed_u, K * S)
 
     # ------------------- Stratified hemisphere rays -------------------
+    # Sample (record, j, k) lives at lane record * S + j * N + k.
     lane = dr.arange(mi.UInt32, K * S)
     rec = lane // S
     cell = lane - rec * S
     j = cell // N
     k = cell - j * N
-    pk = dr.gather(mi.Point3f, points.p, rec)
     frame = mi.Frame3f(dr.gather(mi.Vector3f, points.n, rec))
     it = dr.zeros(mi.Interaction3f, K * S)
-    it.p = pk
+    it.p = dr.gather(mi.Point3f, points.p, rec)
     it.n = dr.gather(mi.Vector3f, points.ng, rec)
-
-    u = sampler.next_2d()
-    sin2 = (mi.Float(j) + u.x) / M
-    sin_t, cos_t = dr.safe_sqrt(sin2), dr.safe_sqrt(1.0 - sin2)
-    sin_p, cos_p = dr.sincos(dr.two_pi * (mi.Float(k) + u.y) / N)
+    sin_t, cos_t, sin_p, cos_p = _cell_direction(j, k, _jitter(lane, seed_u), M, N)
     d = frame.to_world(mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t))
 
     L, r, hit = _incident_radiance(scene, sampler, it.spawn_ray(d),
                                    settings.extra_bounces, path_integrator)
     L = mi.Color3f(L)
     dr.eval(L, r)
-    rays = K * S + int(dr.count(hit)[0]) * (1 + settings.extra_bounces)
+    hits = int(dr.count(dr.isfinite(r))[0])   # (r is evaluated; hit is not)
+    rays = K * S + hits * (1 + settings.extra_bounces)
 
-    # ------------------------ Per-sample terms ------------------------
-    # Neighbour cells (j-1, k) and (j, k-1); azimuth wraps around.
-    base = rec * S
-    has_jm = j > 0
-    L_jm = dr.gather(mi.Color3f, L, base + (j - 1) * N + k, has_jm)
-    r_jm = dr.gather(mi.Float, r, base + (j - 1) * N + k, has_jm)
-    km = dr.select(k > 0, k - 1, N - 1)
-    L_km = dr.gather(mi.Color3f, L, base + j * N + km)
-    r_km = dr.gather(mi.Float, r, base + j * N + km)
-
-    jf = mi.Float(j)
-    sin_lo, cos_lo = dr.sqrt(jf / M), dr.safe_sqrt(1.0 - jf / M)   # theta_{j-}
-    sin_hi = dr.sqrt((jf + 1.0) / M)                               # theta_{j+}
-    s_c, c_c = dr.sincos(dr.two_pi * (mi.Float(k) + 0.5) / N)      # phi_k (centre)
-    s_b, c_b = dr.sincos(dr.two_pi * mi.Float(k) / N)              # phi_{k-} (boundary)
-    u_k = _frame_vector(frame, c_c, s_c)
-    v_km = _frame_vector(frame, -s_b, c_b)
-    v_phi = _frame_vector(frame, -sin_p, cos_p)
-
-    # Translational gradient (Ward and Heckbert 1992): change of the cells'
-    # projected solid angle as the walls between neighbouring cells move,
-    # with the nearer of the two wall distances (occlusion-aware).
-    w_theta = dr.select(has_jm, (dr.two_pi / N) * sin_lo * dr.square(cos_lo)
-                        / dr.minimum(r, r_jm), 0.0)
-    w_phi = (sin_hi - sin_lo) / dr.minimum(r, r_km)
-    gt = _outer((L - L_jm) * w_theta, u_k) + _outer((L - L_km) * w_phi, v_km)
-    # Rotational gradient: d/d(rotation) of the cosine-weighted integral,
-    # estimated with the cosine-distributed samples: (pi / S) sum L tan(theta) v_phi
-    gr = _outer(L * (dr.pi / S) * (sin_t / dr.maximum(cos_t, 1e-6)), v_phi)
-    inv_r = dr.select(hit, dr.rcp(r), 0.0)
-
-    terms = [L[0], L[1], L[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
-        + [gt[a][b] for a in range(3) for b in range(3)]
-    dr.eval(*terms)
-    sums = [dr.block_sum(t, S) for t in terms]
+    sums = _reduce_columns(points, L, r, M, N, seed_u)
+    dr.eval(*sums)
+    # (E, sum 1/r, grad_r, grad_t) per record: sum the N columns of each
+    sums = [dr.block_sum(v, N) for v in sums]
     dr.eval(*sums)
 
     # --------------------------- Record fields ---------------------------
@@ -213,3 +196,67 @@ def _compute_chunk(scene, points, settings, seed, path_integrator):
     records = RecordSet(p=mi.Point3f(points.p), n=mi.Vector3f(points.n), E=E, R=R,
                         grad_r=grad_r, grad_t=grad_t).eval()
     return records, rays
+
+
+@dr.syntax
+def _reduce_columns(points, L, r, M, N, seed_u):
+    """Per-column sums of a chunk's samples: irradiance, inverse distances,
+    rotational and translational gradient terms.
+
+    One lane per (record, azimuth column k) walks up the column j = 0..M-1,
+    so cell (j-1, k) is the previous iteration's value and only cell (j, k-1)
+    needs a gather; the sums stay in registers.  Returns 22 arrays of K * N
+    entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major.
+    """
+    S = M * N
+    K = dr.width(points.p)
+    lane = dr.arange(mi.UInt32, K * N)
+    rec = lane // N
+    k = lane - rec * N
+    km = dr.select(k > 0, k - 1, N - 1)      # azimuth wraps around
+    frame = mi.Frame3f(dr.gather(mi.Vector3f, points.n, rec))
+    s_c, c_c = dr.sincos(dr.two_pi * (mi.Float(k) + 0.5) / N)      # phi_k (centre)
+    s_b, c_b = dr.sincos(dr.two_pi * mi.Float(k) / N)              # phi_{k-} (boundary)
+    u_k = _frame_vector(frame, c_c, s_c)
+    v_km = _frame_vector(frame, -s_b, c_b)
+    base = rec * S
+
+    E = mi.Color3f(0.0)
+    inv_r = mi.Float(0.0)
+    gr = dr.zeros(mi.Matrix3f, K * N)
+    gt = dr.zeros(mi.Matrix3f, K * N)
+    L_prev = mi.Color3f(0.0)
+    r_prev = mi.Float(dr.inf)
+    j = mi.UInt32(0)
+    while j < M:
+        idx = base + j * N + k
+        L_j = dr.gather(mi.Color3f, L, idx)
+        r_j = dr.gather(mi.Float, r, idx)
+        L_km = dr.gather(mi.Color3f, L, base + j * N + km)
+        r_km = dr.gather(mi.Float, r, base + j * N + km)
+        sin_t, cos_t, sin_p, cos_p = _cell_direction(j, k, _jitter(idx, seed_u), M, N)
+
+        jf = mi.Float(j)
+        sin_lo, cos_lo = dr.sqrt(jf / M), dr.safe_sqrt(1.0 - jf / M)   # theta_{j-}
+        sin_hi = dr.sqrt((jf + 1.0) / M)                               # theta_{j+}
+        # Translational gradient (Ward and Heckbert 1992): change of the
+        # cells' projected solid angle as the walls between neighbouring
+        # cells move, with the nearer of the two wall distances
+        # (occlusion-aware); no wall below the first ring (j = 0).
+        w_theta = dr.select(j > 0, (dr.two_pi / N) * sin_lo * dr.square(cos_lo)
+                            / dr.maximum(dr.minimum(r_j, r_prev), 1e-7), 0.0)
+        w_phi = (sin_hi - sin_lo) / dr.maximum(dr.minimum(r_j, r_km), 1e-7)
+        gt += _outer((L_j - L_prev) * w_theta, u_k) + _outer((L_j - L_km) * w_phi, v_km)
+        # Rotational gradient: derivative of the cosine-weighted integral under
+        # a rotation of the normal, with the cosine-distributed samples:
+        # (pi / S) sum L tan(theta) v_phi
+        v_phi = _frame_vector(frame, -sin_p, cos_p)
+        gr += _outer(L_j * ((dr.pi / S) * sin_t / dr.maximum(cos_t, 1e-6)), v_phi)
+        E += L_j
+        inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
+        L_prev = L_j
+        r_prev = r_j
+        j += 1
+
+    return [E[0], E[1], E[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
+        + [gt[a][b] for a in range(3) for b in range(3)]

@@ -123,7 +123,7 @@ def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: Sampl
     nty = dr.select(nonempty, y1 // TILE - ty0 + 1, 0)
     count = mi.UInt32(ntx * nty)
     offsets = dr.prefix_sum(count)  # exclusive
-    dr.eval(x0, y0, x1, y1, offsets, count)
+    dr.eval(x0, y0, x1, y1, tx0, ty0, ntx, offsets, count)
     total = int(offsets[K - 1]) + int(count[K - 1])
     if total == 0:
         return 0
