@@ -59,8 +59,9 @@ def test_save_load_round_trip(tmp_path):
     loaded = RecordCache.load(path)
     for k, v in loaded.to_numpy().items():
         np.testing.assert_array_equal(v, arrays[k])
-    np.testing.assert_array_equal(np.array(integ.splat(loaded, scene)),
-                                  np.array(integ.splat(integ.cache, scene)))
+    # (equal up to the order of the parallel scatter-adds)
+    np.testing.assert_allclose(np.array(integ.splat(loaded, scene)),
+                               np.array(integ.splat(integ.cache, scene)), rtol=1e-5, atol=1e-7)
     empty = tmp_path / 'empty.npz'
     RecordCache().save(empty)
     assert len(RecordCache.load(empty)) == 0
