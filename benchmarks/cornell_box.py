@@ -79,12 +79,12 @@ def main(argv=None):
     p.add_argument('--variant', default='llvm_ad_rgb')
     p.add_argument('--res', type=int, default=1000)
     p.add_argument('--accuracy', type=float, default=0.15)
-    p.add_argument('--spp', type=int, default=1)
+    p.add_argument('--spp', type=int, default=4)
     p.add_argument('--emitter-samples', type=int, default=16)
     p.add_argument('--hemisphere-samples', type=int, default=1024)
     p.add_argument('--runs', type=int, default=3)
     p.add_argument('--ref-spp', type=int, default=2048)
-    p.add_argument('--path-spp', default='4,8,16,32,64,128')
+    p.add_argument('--path-spp', default='8,16,32,64,128,256')
     args = p.parse_args(argv)
 
     mi.set_variant(args.variant)
@@ -133,7 +133,7 @@ def main(argv=None):
         'emitter_samples': args.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
         'first_render_s': cold, 'seconds': secs, 'stage_seconds': stage,
         'records': stats['records'], 'passes': stats['passes'], 'rays': stats['rays'],
-        'rays_per_s': stats['rays'] / secs, 'splat_lanes': stats['splat_lanes'],
+        'rays_per_s': stats['rays'] / secs, 'splat_pairs': stats['splat_pairs'],
         'relmse': err, 'relmse_4x_emitter_samples': err4,
         'path_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1]} for c in curve],
         'path_equal_error_s': t_equal, 'speedup': t_equal / secs,
@@ -151,7 +151,7 @@ def main(argv=None):
         if k != 'total':
             print(f'    {k:<10s} {v:7.3f} s')
     print(f'  records {stats["records"]}, passes {stats["passes"]}, '
-          f'splat lanes {stats["splat_lanes"] / 1e6:.1f} M')
+          f'record-sample pairs in tiles {stats["splat_pairs"] / 1e6:.1f} M')
     print(f'  rays {stats["rays"] / 1e6:.1f} M, {stats["rays"] / secs / 1e6:.1f} M rays/s')
     print(f'  relMSE {err:.2e} (with 4x emitter samples: {err4:.2e})')
     print('\npath max_depth=3 (warm):')

@@ -288,7 +288,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             'passes': result.passes, 'uncovered': result.uncovered,
             'converged': result.uncovered == 0, 'rays': rays,
             'hemisphere_samples': self.strat.count, 'samples': grid.count,
-            'splat_lanes': pairs[0], 'seconds': timer.seconds(),
+            'splat_pairs': pairs[0], 'seconds': timer.seconds(),
         }
         return gb, grid, layers
 
