@@ -175,7 +175,6 @@ def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
     Ek = dr.gather(mi.Color3f, records.E, k, column)
     grad_r = dr.gather(mi.Matrix3f, records.grad_r, k, column)
     grad_t = dr.gather(mi.Matrix3f, records.grad_t, k, column)
-    mode = dr.ReduceMode.Expand if dr.backend_v(Rk) == dr.JitBackend.LLVM else dr.ReduceMode.Auto
 
     width = grid.width
     sum_E, sum_w = buffer.E, buffer.w
@@ -192,6 +191,6 @@ def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
         active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
         E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
         for c in range(3):
-            dr.scatter_reduce(dr.ReduceOp.Add, sum_E[c], w * E[c], sample, active, mode=mode)
-        dr.scatter_reduce(dr.ReduceOp.Add, sum_w, w, sample, active, mode=mode)
+            dr.scatter_reduce(dr.ReduceOp.Add, sum_E[c], w * E[c], sample, active)
+        dr.scatter_reduce(dr.ReduceOp.Add, sum_w, w, sample, active)
         i += 1
