@@ -153,8 +153,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
         self.cache = RecordCache()
         self.stats = {}
-        self._scene_key = None
-        self._record_seed = 0
+        self._scene_key, self._scene_shapes = None, []
 
     PARAMETERS = ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
                   'gradients', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
@@ -244,7 +243,10 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
         def compute(points, pass_index):
             with timer('records'):
-                return self._compute_records(scene, points, seed)
+                # Seeded by the render's seed and the cache's state, so that a
+                # render is reproducible and its passes are independent
+                return self._compute_records(scene, points,
+                                             (int(seed), cached, pass_index))
 
         result = placement.PlacementResult(None, 0, 0, 0)
         if self._indirect_enabled:
@@ -296,11 +298,10 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _indirect_enabled(self) -> bool:
         return self.max_depth == -1 or self.max_depth >= 3
 
-    def _compute_records(self, scene, points, seed):
-        self._record_seed += 1
+    def _compute_records(self, scene, points, key):
+        seed = hash(key) & 0x7FFFFFFF
         records, rays = hemisphere.compute_records(
-            scene, points, self.record_settings,
-            seed=(int(seed) * 1000003 + self._record_seed), path_integrator=self._path)
+            scene, points, self.record_settings, seed=seed, path_integrator=self._path)
         if not self.gradients:
             records.grad_r = dr.zeros(mi.Matrix3f, len(records))
             records.grad_t = dr.zeros(mi.Matrix3f, len(records))
@@ -327,11 +328,19 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.cache.clear()
 
     def _bind_scene(self, scene):
-        """Records are reused across renders of the same scene only."""
-        key = (id(scene), len(scene.shapes()), str(scene.bbox()))
+        """Records are reused across renders of the same scene only.
+
+        The scene is recognised by its shapes, which are kept alive here so
+        that their identities cannot be reused by another scene (Mitsuba
+        scenes take no weak references, and holding the scene itself would
+        make a reference cycle through C++).  Edits of a scene through
+        ``mi.traverse`` are not detected: call :meth:`clear_cache` after them.
+        """
+        shapes = list(scene.shapes())
+        key = tuple(id(s) for s in shapes)
         if self._scene_key is not None and key != self._scene_key:
             self.cache.clear()
-        self._scene_key = key
+        self._scene_key, self._scene_shapes = key, shapes
 
     def splat(self, cache: RecordCache, scene: mi.Scene, sensor=0) -> mi.TensorXf:
         """The normalised indirect irradiance (H, W, 3) that ``cache``'s records
