@@ -63,9 +63,6 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy:
     ``timer(name)``, a context manager, times the picking as stage ``'pick'``.
     """
     timer = timer or (lambda name: contextlib.nullcontext())
-    idx = dr.arange(mi.UInt32, grid.count)
-    x, y = grid.pixel_of(idx)
-    pos = mi.Point2f(mi.Float(x), mi.Float(y))
     new, rays, passes, cell = [], 0, 0, float(start_cell)
     made = 0
     while True:
@@ -74,7 +71,8 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy:
             left = int(dr.count(uncovered)[0])
             if left == 0 or passes >= max_passes or made >= max_new:
                 break
-            chosen = _pick(pos, x, y, idx, uncovered, grid, max(1, int(cell)), passes)
+            candidates = dr.compress(uncovered)   # later passes touch few samples
+            chosen = _pick(candidates, grid, max(1, int(cell)), passes)
             if dr.width(chosen) > max_new - made:
                 chosen = dr.gather(mi.UInt32, chosen, dr.arange(mi.UInt32, max_new - made))
         records, r = compute(_points(gb, chosen), passes)
@@ -87,21 +85,23 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy:
     return PlacementResult(RecordSet.concat(new), passes, left, rays)
 
 
-def _pick(pos, x, y, idx, uncovered, grid: SampleGrid, c: int, pass_index: int):
-    """Uncovered samples at least ``c`` pixels apart: the lowest-priority
-    uncovered sample of each ``c`` x ``c`` cell, kept unless a neighbouring
-    cell's pick is closer than ``c`` and has a lower priority."""
+def _pick(candidates, grid: SampleGrid, c: int, pass_index: int):
+    """Samples among ``candidates`` (indices) at least ``c`` pixels apart: the
+    lowest-priority candidate of each ``c`` x ``c`` cell, kept unless a
+    neighbouring cell's pick is closer than ``c`` and has a lower priority."""
     ncx = (grid.width + c - 1) // c
     ncy = (grid.height + c - 1) // c
+    x, y = grid.pixel_of(candidates)
+    pos = mi.Point2f(mi.Float(x), mi.Float(y))
     cx, cy = x // c, y // c
     cell = cy * ncx + cx
     salt = dr.opaque(mi.UInt32, (pass_index * 0x9E3779B9) & 0xFFFFFFFF)
-    prio = idx * PRIORITY_MUL + salt                      # unique per sample
+    prio = candidates * PRIORITY_MUL + salt               # unique per sample
     none = 0xFFFFFFFF
     cell_prio = dr.full(mi.UInt32, none, ncx * ncy)
-    dr.scatter_reduce(dr.ReduceOp.Min, cell_prio, prio, cell, uncovered)
+    dr.scatter_reduce(dr.ReduceOp.Min, cell_prio, prio, cell)
     dr.eval(cell_prio)
-    winner = uncovered & (dr.gather(mi.UInt32, cell_prio, cell) == prio)
+    winner = dr.gather(mi.UInt32, cell_prio, cell) == prio
     cell_pos = dr.zeros(mi.Point2f, ncx * ncy)
     dr.scatter(cell_pos, pos, cell, winner)
     dr.eval(cell_pos)
@@ -118,7 +118,7 @@ def _pick(pos, x, y, idx, uncovered, grid: SampleGrid, c: int, pass_index: int):
             other_pos = dr.gather(mi.Point2f, cell_pos, ncell, ok)
             close = dr.squared_norm(other_pos - pos) < c * c
             keep &= ~(ok & (other != none) & (other < prio) & close)
-    return dr.compress(keep)
+    return dr.gather(mi.UInt32, candidates, dr.compress(keep))
 
 
 def place_sequential(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy: float,
