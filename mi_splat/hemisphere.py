@@ -13,7 +13,9 @@ From the same samples come the harmonic-mean distance ``R_k`` and the
 rotational and translational gradients (Ward and Heckbert 1992), so that
 Eq. (8) can extrapolate a record to nearby points.
 
-Everything runs as one wavefront of ``K * M * N`` lanes per chunk of records.
+Per chunk of records, one wavefront of ``K * M * N`` lanes traces the rays;
+then one lane per (record, azimuth column) walks up its column and sums the
+irradiance and gradient terms in registers (:func:`_reduce_columns`).
 """
 
 from __future__ import annotations
@@ -114,7 +116,7 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
     chunk = max(1, settings.max_lanes // S)
     parts, rays = [], 0
     for c, start in enumerate(range(0, K, chunk)):
-        index = dr.arange(mi.UInt32, start, min(K, start + chunk))
+        index = dr.arange(mi.UInt32, min(K, start + chunk) - start) + dr.opaque(mi.UInt32, start)
         sub = RecordPoints(*[dr.gather(type(v), v, index) for v in
                              (points.p, points.n, points.ng, points.footprint)])
         rec, r = _compute_chunk(scene, sub, settings, seed * 7919 + c, path_integrator)
