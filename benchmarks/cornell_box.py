@@ -21,43 +21,11 @@ import pathlib
 import platform
 import statistics
 import sys
-import time
 
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-
-def relmse(img, ref, eps=1e-2):
-    img, ref = np.asarray(img, np.float64), np.asarray(ref, np.float64)
-    return float(np.mean((img - ref) ** 2 / (ref ** 2 + eps)))
-
-
-def timed_render(scene, integrator, spp, seed):
-    dr.sync_thread()
-    t = time.perf_counter()
-    img = mi.render(scene, integrator=integrator, spp=spp, seed=seed)
-    dr.eval(img)
-    dr.sync_thread()
-    return np.array(img), time.perf_counter() - t
-
-
-def equal_error_time(curve, target):
-    """Time on the log-log (seconds, relMSE) curve of path at error ``target``
-    (linear interpolation in log space; extrapolated with slope -1 beyond)."""
-    curve = sorted(curve)
-    t = np.log([c[0] for c in curve])
-    e = np.log([c[1] for c in curve])
-    lt = np.log(target)
-    for i in range(len(curve) - 1):
-        if e[i] >= lt >= e[i + 1]:
-            f = (lt - e[i]) / (e[i + 1] - e[i])
-            return float(np.exp(t[i] + f * (t[i + 1] - t[i])))
-    # beyond the measured range: Monte Carlo error ~ 1 / time
-    i = 0 if lt > e[0] else len(curve) - 1
-    return float(np.exp(t[i] + (e[i] - lt)))
 
 
 def machine():
@@ -89,6 +57,8 @@ def main(argv=None):
 
     mi.set_variant(args.variant)
     import mi_splat  # noqa: F401
+    from mi_splat.evaluation.metrics import equal_error_time, relmse
+    from mi_splat.evaluation.sweep import timed_render
     from mi_splat.reference import cached_reference, load_scene
 
     scene_file = ROOT / 'scenes' / 'cornell_box.xml'

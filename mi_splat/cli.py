@@ -26,7 +26,29 @@ def _parser():
     r.add_argument('--max-depth', type=int, help='path depth (3: first bounce)')
     r.add_argument('--seed', type=int, default=0)
     r.add_argument('--records', help='also save the record cache (.npz)')
+
+    ref = sub.add_parser('reference', help='render (or find) a cached converged path reference')
+    ref.add_argument('scene')
+    ref.add_argument('--res', type=int, required=True)
+    ref.add_argument('--spp', type=int, default=2048)
+    ref.add_argument('--max-depth', type=int, default=3)
+    ref.add_argument('-o', '--output', help='also write the reference to this EXR')
+
+    sw = sub.add_parser('sweep', help='speed against accuracy: splat and path, CSV and chart')
+    sw.add_argument('scene')
+    sw.add_argument('--res', type=int, default=256)
+    sw.add_argument('--out', default='out/sweep', help='output folder')
+    sw.add_argument('--accuracy', default='0.4,0.3,0.2,0.15,0.1')
+    sw.add_argument('--hemisphere-samples', default='256,1024')
+    sw.add_argument('--splat-spp', default='1,4')
+    sw.add_argument('--emitter-samples', default='4,16')
+    sw.add_argument('--path-spp', default='4,8,16,32,64,128,256')
+    sw.add_argument('--ref-spp', type=int, default=2048)
     return p
+
+
+def _numbers(text, kind):
+    return tuple(kind(v) for v in text.split(',') if v.strip())
 
 
 def main(argv=None) -> int:
@@ -38,9 +60,41 @@ def main(argv=None) -> int:
         print(f'error: cannot set variant {args.variant!r}: {e}', file=sys.stderr)
         return 2
     import mi_splat  # noqa: F401  (registers the plugin)
-    if args.command == 'render':
-        return _render(args)
-    return 2
+    return {'render': _render, 'reference': _reference, 'sweep': _sweep}[args.command](args)
+
+
+def _reference(args) -> int:
+    import mitsuba as mi
+
+    from .reference import cached_reference
+
+    img = cached_reference(args.scene, args.res, spp=args.spp, max_depth=args.max_depth)
+    if args.output:
+        pathlib.Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        mi.Bitmap(img).write(args.output)
+    print(f'reference {args.scene} at {args.res}: {args.spp} spp, mean {img.mean():.5f}')
+    return 0
+
+
+def _sweep(args) -> int:
+    from .evaluation import sweep
+
+    config = sweep.SweepConfig(
+        accuracies=_numbers(args.accuracy, float),
+        hemisphere_samples=_numbers(args.hemisphere_samples, int),
+        splat_spp=_numbers(args.splat_spp, int),
+        emitter_samples=_numbers(args.emitter_samples, int),
+        path_spp=_numbers(args.path_spp, int), reference_spp=args.ref_spp)
+    result = sweep.run_sweep(args.scene, args.res, config)
+    out = pathlib.Path(args.out)
+    stem = f'{pathlib.Path(args.scene).stem}_{args.res}'
+    sweep.write_csv(result, out / f'{stem}.csv')
+    sweep.plot(result, out / f'{stem}.png', title=f'{stem}: error against time')
+    sweep.plot(result, out / f'{stem}_flip.png', title=f'{stem}: FLIP against time',
+               metric='flip')
+    print(sweep.summary(result))
+    print(f'wrote {out / (stem + ".csv")}, {out / (stem + ".png")}, {out / (stem + "_flip.png")}')
+    return 0
 
 
 def _render(args) -> int:

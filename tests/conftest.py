@@ -5,7 +5,6 @@ import os
 import pathlib
 
 import mitsuba as mi
-import numpy as np
 import pytest
 
 VARIANT = os.environ.get('MI_SPLAT_VARIANT', 'llvm_ad_rgb')
@@ -18,10 +17,7 @@ SCENES = ROOT / 'scenes'
 DATA = pathlib.Path(__file__).resolve().parent / 'data'
 
 
-def relmse(img, ref, eps=1e-2):
-    """Relative mean squared error, as in the evaluation of the paper's kind."""
-    img, ref = np.asarray(img, np.float64), np.asarray(ref, np.float64)
-    return float(np.mean((img - ref) ** 2 / (ref ** 2 + eps)))
+from mi_splat.evaluation.metrics import relmse  # noqa: E402,F401  (used by the tests)
 
 
 def cornell(res=64, **params):

@@ -1,6 +1,5 @@
 """Parallel placement against the paper's sequential scan."""
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest

@@ -1,0 +1,1 @@
+"""Evaluation: error metrics, references, speed-against-accuracy sweeps."""

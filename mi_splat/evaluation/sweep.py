@@ -1,0 +1,176 @@
+"""Speed against accuracy: ``radiance_cache_splat`` and ``path`` on one chart.
+
+Every render is timed warm: a first render of each configuration compiles
+its kernels (reported apart as ``compile_seconds``), then the cache is
+cleared and the render is timed again.  Each image is scored against a
+converged ``path`` reference (``max_depth=3``) with relMSE and FLIP.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import pathlib
+import time
+from dataclasses import dataclass, field
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..progress import progress
+from ..reference import cached_reference, load_scene
+from .metrics import equal_error_time, flip, relmse
+
+FIELDS = ('method', 'accuracy', 'hemisphere_samples', 'spp', 'emitter_samples', 'seconds',
+          'compile_seconds', 'relmse', 'flip', 'records', 'rays')
+
+
+@dataclass
+class SweepConfig:
+    accuracies: tuple = (0.4, 0.3, 0.2, 0.15, 0.1)
+    hemisphere_samples: tuple = (256, 1024)
+    splat_spp: tuple = (1, 4)
+    emitter_samples: tuple = (4, 16)
+    path_spp: tuple = (4, 8, 16, 32, 64, 128, 256)
+    reference_spp: int = 2048
+
+
+@dataclass
+class SweepResult:
+    rows: list = field(default_factory=list)
+    reference: np.ndarray | None = None
+    images: dict = field(default_factory=dict)   # (method, key) -> image
+
+    def path_curve(self):
+        return [(r['seconds'], r['relmse']) for r in self.rows if r['method'] == 'path']
+
+    def speedups(self):
+        """Per splat row: seconds ``path`` needs for the same relMSE, and the ratio."""
+        curve = self.path_curve()
+        out = []
+        for r in self.rows:
+            if r['method'] != 'radiance_cache_splat':
+                continue
+            t = equal_error_time(curve, r['relmse'])
+            out.append({**r, 'path_seconds': t, 'speedup': t / r['seconds']})
+        return out
+
+
+def timed_render(scene, integrator, spp: int, seed: int):
+    """``mi.render`` to a NumPy image, and its wall-clock seconds (the device
+    synchronised before and after: Dr.Jit launches kernels asynchronously)."""
+    dr.sync_thread()
+    t = time.perf_counter()
+    img = mi.render(scene, integrator=integrator, spp=spp, seed=seed)
+    dr.eval(img)
+    dr.sync_thread()
+    return np.array(img), time.perf_counter() - t
+
+
+def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
+              show_progress: bool = True, keep_images: bool = False,
+              cache_dir=None) -> SweepResult:
+    """Render ``scene_file`` at ``res`` with every configuration of ``config``;
+    ``cache_dir`` is where the reference is cached (default: see
+    :mod:`mi_splat.reference`)."""
+    scene_file = pathlib.Path(scene_file)
+    ref = cached_reference(scene_file, res, spp=config.reference_spp, cache_dir=cache_dir,
+                           show_progress=show_progress)
+    scene = load_scene(scene_file, res)
+    result = SweepResult(reference=ref)
+
+    splat_configs = list(itertools.product(config.hemisphere_samples, config.splat_spp,
+                                           config.emitter_samples, config.accuracies))
+    jobs = [('radiance_cache_splat', c) for c in splat_configs] + \
+           [('path', spp) for spp in config.path_spp]
+    for method, c in progress(jobs, desc=f'sweep {scene_file.stem}', enabled=show_progress):
+        if method == 'path':
+            spp = c
+            integrator = mi.load_dict({'type': 'path', 'max_depth': 3})
+            _, cold = timed_render(scene, integrator, spp, seed=1)
+            img, secs = timed_render(scene, integrator, spp, seed=2)
+            row = dict(method='path', accuracy='', hemisphere_samples='', spp=spp,
+                       emitter_samples='', records='', rays='')
+            key = spp
+        else:
+            hs, spp, es, a = c
+            integrator = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': a,
+                                       'hemisphere_samples': hs, 'emitter_samples': es})
+            _, cold = timed_render(scene, integrator, spp, seed=1)
+            integrator.clear_cache()
+            img, secs = timed_render(scene, integrator, spp, seed=2)
+            st = integrator.stats
+            row = dict(method='radiance_cache_splat', accuracy=a, hemisphere_samples=hs,
+                       spp=spp, emitter_samples=es, records=st['records'], rays=st['rays'])
+            key = (hs, spp, es, a)
+        row.update(seconds=secs, compile_seconds=max(0.0, cold - secs),
+                   relmse=relmse(img, ref), flip=flip(img, ref))
+        result.rows.append(row)
+        if keep_images:
+            result.images[(method, key)] = img
+    return result
+
+
+def write_csv(result: SweepResult, path):
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        for r in result.rows:
+            w.writerow({k: r[k] for k in FIELDS})
+
+
+def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'):
+    """Log-log chart of error against seconds, one curve per method (splat
+    curves per hemisphere count, spp and emitter samples, along accuracy)."""
+    import matplotlib
+    if path is not None:
+        matplotlib.use('Agg', force=False)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    path_rows = sorted((r for r in result.rows if r['method'] == 'path'),
+                       key=lambda r: r['seconds'])
+    ax.plot([r['seconds'] for r in path_rows], [r[metric] for r in path_rows], 'k-o',
+            label='path (max_depth=3), spp ' + ','.join(str(r['spp']) for r in path_rows))
+    groups = {}
+    for r in result.rows:
+        if r['method'] == 'radiance_cache_splat':
+            groups.setdefault((r['hemisphere_samples'], r['spp'], r['emitter_samples']),
+                              []).append(r)
+    for (hs, spp, es), rows in sorted(groups.items()):
+        rows = sorted(rows, key=lambda r: -r['accuracy'])
+        ax.plot([r['seconds'] for r in rows], [r[metric] for r in rows], '-s',
+                label=f'splat {hs} rays/record, {spp} spp x {es} light samples')
+        for r in rows:
+            ax.annotate(f"a={r['accuracy']}", (r['seconds'], r[metric]), fontsize=6,
+                        textcoords='offset points', xytext=(3, 3))
+    ax.set_xscale('log')
+    ax.set_yscale('log')
+    ax.set_xlabel('seconds (warm)')
+    ax.set_ylabel({'relmse': 'relMSE', 'flip': 'mean FLIP'}[metric])
+    ax.set_title(title or 'error against time')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return fig
+
+
+def summary(result: SweepResult) -> str:
+    lines = [f"{'method':<22}{'a':>6}{'rays':>6}{'spp':>5}{'light':>6}{'sec':>8}"
+             f"{'relMSE':>10}{'FLIP':>8}{'records':>9}{'path s':>9}{'speedup':>9}"]
+    for r in result.speedups():
+        lines.append(f"{'radiance_cache_splat':<22}{r['accuracy']:>6}{r['hemisphere_samples']:>6}"
+                     f"{r['spp']:>5}{r['emitter_samples']:>6}{r['seconds']:>8.2f}"
+                     f"{r['relmse']:>10.2e}{r['flip']:>8.4f}{r['records']:>9}"
+                     f"{r['path_seconds']:>9.2f}{r['speedup']:>8.1f}x")
+    for r in result.rows:
+        if r['method'] == 'path':
+            lines.append(f"{'path':<22}{'':>6}{'':>6}{r['spp']:>5}{'':>6}{r['seconds']:>8.2f}"
+                         f"{r['relmse']:>10.2e}{r['flip']:>8.4f}")
+    return '\n'.join(lines)
