@@ -5,6 +5,7 @@
 #                           (ARGS go to `python -m mi_splat render`, e.g. --res 1000)
 #   ./run.sh test [ARGS]    run the test suite (ARGS go to pytest)
 #   ./run.sh bench [ARGS]   run benchmarks/cornell_box.py
+#   ./run.sh bench-table1   the paper's Table 1 (Sibenik, Sponza) re-measured
 #   ./run.sh setup          only install: libLLVM >= 16, .venv, the package
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
@@ -49,5 +50,6 @@ case "$cmd" in
                        -o out/cornell_box.exr "$@" ;;
     test)  setup; exec .venv/bin/python -m pytest -q "$@" ;;
     bench) setup; exec .venv/bin/python benchmarks/cornell_box.py "$@" ;;
-    *)     sed -n '2,9p' "$0"; exit 2 ;;
+    bench-table1) setup; exec .venv/bin/python benchmarks/table1.py "$@" ;;
+    *)     sed -n '2,10p' "$0"; exit 2 ;;
 esac

@@ -84,12 +84,16 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
                                            config.emitter_samples, config.accuracies))
     jobs = [('radiance_cache_splat', c) for c in splat_configs] + \
            [('path', spp) for spp in config.path_spp]
+    path = mi.load_dict({'type': 'path', 'max_depth': 3})
+    path_compile = None
     for method, c in progress(jobs, desc=f'sweep {scene_file.stem}', enabled=show_progress):
         if method == 'path':
             spp = c
-            integrator = mi.load_dict({'type': 'path', 'max_depth': 3})
-            _, cold = timed_render(scene, integrator, spp, seed=1)
-            img, secs = timed_render(scene, integrator, spp, seed=2)
+            if path_compile is None:  # one kernel serves every spp: compile it once
+                _, cold = timed_render(scene, path, 1, seed=0)
+                path_compile = max(0.0, cold - timed_render(scene, path, 1, seed=0)[1])
+            img, secs = timed_render(scene, path, spp, seed=2)
+            cold = secs + path_compile
             row = dict(method='path', accuracy='', hemisphere_samples='', spp=spp,
                        emitter_samples='', records='', rays='')
             key = spp

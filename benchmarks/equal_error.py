@@ -1,0 +1,137 @@
+"""Equal-error benchmark: radiance_cache_splat against `path` on one scene.
+
+    python benchmarks/equal_error.py --scene cornell_box [--res 1000] [--accuracy 0.15]
+
+Renders ``scenes/<scene>.xml`` with ``radiance_cache_splat`` (warm: the first
+render compiles the kernels and is reported apart; then the median of
+``--runs`` renders, each from an empty cache) and prints the time per stage,
+records, rays cast and rays per second.  It then renders Mitsuba's ``path``
+(``max_depth=3``) at increasing sample counts, times each warm, scores both
+against a converged ``path`` reference (cached on disk, see
+``mi_splat.reference``) and interpolates, on path's log-log error/time curve,
+the time path needs to reach the splat image's relMSE.  Results go to stdout
+and to ``benchmarks/results/<scene>_<res>_a<accuracy>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import statistics
+
+import drjit as dr
+import mitsuba as mi
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def machine():
+    import os
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in open('/proc/cpuinfo'):
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f'{cpu}, {os.cpu_count()} cores, {mi.variant()}, Mitsuba {mi.__version__}, ' \
+           f'Dr.Jit {dr.__version__}'
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--scene', default='cornell_box')
+    p.add_argument('--variant', default='llvm_ad_rgb')
+    p.add_argument('--res', type=int, default=1000)
+    p.add_argument('--accuracy', type=float, default=0.15)
+    p.add_argument('--spp', type=int, default=4)
+    p.add_argument('--emitter-samples', type=int, default=16)
+    p.add_argument('--hemisphere-samples', type=int, default=1024)
+    p.add_argument('--runs', type=int, default=3)
+    p.add_argument('--ref-spp', type=int, default=2048)
+    p.add_argument('--path-spp', default='8,16,32,64,128,256')
+    args = p.parse_args(argv)
+
+    mi.set_variant(args.variant)
+    import mi_splat  # noqa: F401
+    from mi_splat.evaluation.metrics import equal_error_time, relmse
+    from mi_splat.evaluation.sweep import timed_render
+    from mi_splat.reference import cached_reference, load_scene
+
+    scene_file = ROOT / 'scenes' / f'{args.scene}.xml'
+    print(f'machine: {machine()}')
+    print(f'reference: path max_depth=3, {args.ref_spp} spp (cached)', flush=True)
+    ref = cached_reference(scene_file, args.res, spp=args.ref_spp)
+    scene = load_scene(scene_file, args.res)
+
+    # ------------------------- radiance_cache_splat -------------------------
+    integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
+                          'emitter_samples': args.emitter_samples,
+                          'hemisphere_samples': args.hemisphere_samples})
+    _, cold = timed_render(scene, integ, args.spp, seed=0)
+    runs = []
+    for i in range(args.runs):
+        integ.clear_cache()
+        img, secs = timed_render(scene, integ, args.spp, seed=1 + i)
+        runs.append((secs, relmse(img, ref), dict(integ.stats)))
+    runs.sort(key=lambda r: r[0])
+    secs, err, stats = runs[len(runs) // 2]
+    stage = {k: statistics.median(r[2]['seconds'][k] for r in runs)
+             for k in stats['seconds']}
+
+    # Direct-light share of the error: the same render with 4x the emitter samples
+    more = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
+                         'emitter_samples': 4 * args.emitter_samples,
+                         'hemisphere_samples': args.hemisphere_samples})
+    img4, _ = timed_render(scene, more, args.spp, seed=7)
+    err4 = relmse(img4, ref)
+
+    # ------------------------------- path ------------------------------------
+    path = mi.load_dict({'type': 'path', 'max_depth': 3})
+    timed_render(scene, path, 1, seed=0)  # compile
+    curve = []
+    for spp in [int(s) for s in args.path_spp.split(',')]:
+        img, t = timed_render(scene, path, spp, seed=spp)
+        curve.append((t, relmse(img, ref), spp))
+    t_equal = equal_error_time([(c[0], c[1]) for c in curve], err)
+
+    result = {
+        'scene': args.scene, 'machine': machine(), 'res': args.res, 'accuracy': args.accuracy, 'spp': args.spp,
+        'emitter_samples': args.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
+        'first_render_s': cold, 'seconds': secs, 'stage_seconds': stage,
+        'records': stats['records'], 'passes': stats['passes'], 'rays': stats['rays'],
+        'rays_per_s': stats['rays'] / secs, 'splat_pairs': stats['splat_pairs'],
+        'relmse': err, 'relmse_4x_emitter_samples': err4,
+        'path_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1]} for c in curve],
+        'path_equal_error_s': t_equal, 'speedup': t_equal / secs,
+    }
+    out = ROOT / 'benchmarks' / 'results' / f'{args.scene}_{args.res}_a{args.accuracy}.json'
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+
+    print(f'\nradiance_cache_splat, {args.scene} {args.res}x{args.res}, a = {args.accuracy}, '
+          f'{args.spp} spp x {args.emitter_samples} emitter samples, '
+          f'{stats["hemisphere_samples"]} rays per record')
+    print(f'  first render (with kernel compilation): {cold:.2f} s')
+    print(f'  warm render, median of {args.runs}:       {secs:.2f} s')
+    for k, v in stage.items():
+        if k != 'total':
+            print(f'    {k:<10s} {v:7.3f} s')
+    print(f'  records {stats["records"]}, passes {stats["passes"]}, '
+          f'record-sample pairs in tiles {stats["splat_pairs"] / 1e6:.1f} M')
+    print(f'  rays {stats["rays"] / 1e6:.1f} M, {stats["rays"] / secs / 1e6:.1f} M rays/s')
+    print(f'  relMSE {err:.2e} (with 4x emitter samples: {err4:.2e})')
+    print('\npath max_depth=3 (warm):')
+    for t, e, spp in curve:
+        print(f'  {spp:5d} spp  {t:7.2f} s  relMSE {e:.2e}')
+    print(f'  time to reach relMSE {err:.2e}: {t_equal:.1f} s  ->  '
+          f'equal-error speedup {t_equal / secs:.1f}x')
+    print(f'\nwrote {out.relative_to(ROOT)}')
+    return result
+
+
+if __name__ == '__main__':
+    main()
