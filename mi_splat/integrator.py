@@ -86,6 +86,16 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
        - |int|
        - Most placement passes per render. (Default: 64)
 
+     * - weighting
+       - |string|
+       - ``'paper'``: accumulate w_k of Eq. (2), which jumps from 1/a to 0
+         at the edge of a record's sphere (the seams of classic irradiance
+         caching show as discs in the indirect light); ``'smooth'``:
+         accumulate ``w_k - 1/a``, which falls to zero there, so no seam
+         shows, for about 4% more relMSE on the Cornell box (fewer records
+         share each point). Both use the test of Eq. (3).
+         (Default: ``'paper'``)
+
      * - placement
        - |string|
        - ``'parallel'``: passes of well-separated records computed in batches;
@@ -136,10 +146,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.hide_emitters = _flag(props, 'hide_emitters', False)
         self.max_records = _number(props, 'max_records', 500_000, int, lo=1)
         self.max_passes = _number(props, 'max_passes', 64, int, lo=1)
-        self.placement = props.get('placement', 'parallel')
-        if self.placement not in ('parallel', 'sequential'):
-            raise ValueError("radiance_cache_splat: 'placement' must be 'parallel' or "
-                             f"'sequential', got {self.placement!r}")
+        self.placement = _choice(props, 'placement', 'parallel', ('parallel', 'sequential'))
+        self.weighting = _choice(props, 'weighting', 'paper', ('paper', 'smooth'))
 
         self.strat = hemisphere.Stratification.of(self.hemisphere_samples)
         extra = -1 if self.max_depth == -1 else max(0, self.max_depth - 3)
@@ -157,7 +165,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
     PARAMETERS = ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
                   'gradients', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
-                  'max_records', 'max_passes', 'placement')
+                  'max_records', 'max_passes', 'placement', 'weighting')
 
     def parameters(self) -> dict:
         """The plugin's parameters, as a dict ``mi.load_dict`` accepts."""
@@ -234,12 +242,12 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         with timer('gbuffer'):                                   # Step 1
             gb = gbuffer.build(scene, sensor, sampler, grid, self.hide_emitters)
 
-        buffer = splat.SplatBuffer(grid.count)
+        buffer = self._splat_buffer(grid.count)
         pairs = [0]
 
         def splat_records(records):
             with timer('splat'):
-                pairs[0] += splat.splat(records, gb, sensor, grid, self.accuracy, buffer)
+                pairs[0] += splat.splat(records, gb, sensor, grid, buffer)
 
         def compute(points, pass_index):
             with timer('records'):
@@ -254,12 +262,12 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             max_new = max(0, self.max_records - cached)
             if self.placement == 'parallel':                      # Steps 3 and 4
                 result = placement.place_parallel(
-                    gb, grid, buffer, self.accuracy, compute, splat_records,
+                    gb, grid, buffer, compute, splat_records,
                     start_cell=self.max_radius, max_new=max_new, max_passes=self.max_passes,
                     timer=timer)
             else:
                 result = placement.place_sequential(
-                    gb, grid, buffer, self.accuracy, compute, splat_records, max_new)
+                    gb, grid, buffer, compute, splat_records, max_new)
             self.cache.append(result.records)
             if result.uncovered > 0:
                 mi.Log(mi.LogLevel.Warn,
@@ -293,6 +301,9 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             'splat_pairs': pairs[0], 'seconds': timer.seconds(),
         }
         return gb, grid, layers
+
+    def _splat_buffer(self, count):
+        return splat.SplatBuffer(count, self.accuracy, smooth=self.weighting == 'smooth')
 
     @property
     def _indirect_enabled(self) -> bool:
@@ -353,8 +364,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         grid = SampleGrid(w, h, 1, offset, offset, (w, h))
         with dr.suspend_grad():
             gb = gbuffer.build(scene, sensor, None, grid, centered=True)
-            buffer = splat.SplatBuffer(grid.count)
-            splat.splat(cache.records, gb, sensor, grid, self.accuracy, buffer)
+            buffer = self._splat_buffer(grid.count)
+            splat.splat(cache.records, gb, sensor, grid, buffer)
             E = buffer.normalized()
             return mi.TensorXf(dr.ravel(E), shape=(h, w, 3))
 
@@ -427,6 +438,14 @@ def _number(props, name, default, kind, lo=None, hi=None, lo_open=False):
         hi_s = '' if hi is None else f'<= {hi}'
         raise ValueError(f"radiance_cache_splat: '{name}' must be "
                          f"{' and '.join(s for s in (lo_s, hi_s) if s)}, got {value!r}")
+    return value
+
+
+def _choice(props, name, default, choices):
+    value = props.get(name, default)
+    if value not in choices:
+        raise ValueError(f"radiance_cache_splat: '{name}' must be one of "
+                         f"{', '.join(repr(c) for c in choices)}, got {value!r}")
     return value
 
 

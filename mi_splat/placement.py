@@ -41,18 +41,12 @@ class PlacementResult:
     rays: int
 
 
-def uncovered_mask(gb: GBuffer, buffer: SplatBuffer, accuracy: float) -> mi.Bool:
-    """Eq. (10) for one record's worth of weight: a valid sample is covered once
-    at least one record passes Eq. (3) there, i.e. its weight sum reaches 1/a."""
-    return gb.valid & (buffer.w < 1.0 / accuracy)
-
-
 def _points(gb: GBuffer, index) -> RecordPoints:
     sub = gb.gather(index)
     return RecordPoints(sub.p, sub.n, sub.ng, sub.footprint)
 
 
-def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy: float,
+def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer,
                    compute: Callable, splat_new: Callable, start_cell: float,
                    max_new: int, max_passes: int, timer=None) -> PlacementResult:
     """Passes of (pick well-separated uncovered samples, compute, splat).
@@ -67,7 +61,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy:
     made = 0
     while True:
         with timer('pick'):
-            uncovered = uncovered_mask(gb, buffer, accuracy)
+            uncovered = buffer.uncovered(gb.valid)
             left = int(dr.count(uncovered)[0])
             if left == 0 or passes >= max_passes or made >= max_new:
                 break
@@ -121,7 +115,7 @@ def _pick(candidates, grid: SampleGrid, c: int, pass_index: int):
     return dr.gather(mi.UInt32, candidates, dr.compress(keep))
 
 
-def place_sequential(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accuracy: float,
+def place_sequential(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer,
                      compute: Callable, splat_new: Callable, max_new: int) -> PlacementResult:
     """The paper's Step 3: scan the samples in order; at each uncovered valid
     one compute a record and splat it at once.  One kernel launch per record:
@@ -129,12 +123,10 @@ def place_sequential(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accurac
     if grid.count > SEQUENTIAL_MAX_SAMPLES:
         raise ValueError(f'place_sequential: {grid.count} samples; the sequential '
                          f'reference is limited to {SEQUENTIAL_MAX_SAMPLES}')
-    valid = np.array(gb.valid, dtype=bool)
-    threshold = 1.0 / accuracy
     new, rays, cursor = [], 0, 0
-    w = np.array(buffer.w)
+    todo_mask = np.array(buffer.uncovered(gb.valid), dtype=bool)
     while len(new) < max_new:
-        todo = np.flatnonzero(valid[cursor:] & (w[cursor:] < threshold))
+        todo = np.flatnonzero(todo_mask[cursor:])
         if todo.size == 0:
             break
         cursor += int(todo[0])
@@ -142,6 +134,6 @@ def place_sequential(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer, accurac
         splat_new(records)
         new.append(records)
         rays += r
-        w = np.array(buffer.w)
-    left = int(np.count_nonzero(valid & (w < threshold)))
+        todo_mask = np.array(buffer.uncovered(gb.valid), dtype=bool)
+    left = int(np.count_nonzero(todo_mask))
     return PlacementResult(RecordSet.concat(new), len(new), left, rays)

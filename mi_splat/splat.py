@@ -28,11 +28,29 @@ MAX_LANES = 1 << 30       # lanes of one splatting kernel launch
 
 
 class SplatBuffer:
-    """Per-sample sums of ``w E'`` (RGB) and of ``w`` (paper, Section 4.1)."""
+    """Per-sample sums of ``w E'`` (RGB) and of ``w`` (paper, Section 4.1).
 
-    def __init__(self, count: int):
+    With ``smooth`` the accumulated weight is ``w - 1/a`` rather than ``w``:
+    it falls to zero at the edge of a record's sphere instead of jumping from
+    1/a to 0 there, so the normalised image has no seams where a record's
+    influence ends (the discs that show in the indirect light with Eq. 2 as
+    it stands).  The test of Eq. (3) is the same either way.
+    """
+
+    def __init__(self, count: int, accuracy: float, smooth: bool = False):
         self.E = [dr.zeros(mi.Float, count) for _ in range(3)]
         self.w = dr.zeros(mi.Float, count)
+        self.accuracy, self.smooth = accuracy, smooth
+        # A sample is covered once one record passes Eq. (3) there: its weight
+        # sum then reaches 1/a (or is positive, with smooth weights).
+        self.coverage = 1e-30 if smooth else 1.0 / accuracy
+
+    def uncovered(self, valid) -> mi.Bool:
+        """Eq. (10): valid samples that no record reaches yet."""
+        return valid & (self.w < self.coverage)
+
+    def accumulated(self, w):
+        return w - 1.0 / self.accuracy if self.smooth else w
 
     def eval(self):
         dr.eval(*self.E, self.w)
@@ -114,12 +132,13 @@ def contributes(w, p, n, pk, nk, Rk, accuracy):
 
 
 def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: SampleGrid,
-          accuracy: float, buffer: SplatBuffer) -> int:
+          buffer: SplatBuffer) -> int:
     """Accumulate ``records`` into ``buffer`` (in place); return the number of
     (record, sample) pairs in the records' tiles (the work enumerated)."""
     if records is None or len(records) == 0:
         return 0
     K = len(records)
+    accuracy = buffer.accuracy
     x0, y0, x1, y1, nonempty = project_boxes(records, sensor, grid, accuracy)
     tx0, ty0 = x0 // TILE, y0 // TILE
     ntx = dr.select(nonempty, x1 // TILE - tx0 + 1, 0)
@@ -190,6 +209,7 @@ def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
         w = record_weight(p, n, pk, nk, Rk)                         # Eq. (2)
         active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
         E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
+        w = buffer.accumulated(w)
         for c in range(3):
             dr.scatter_reduce(dr.ReduceOp.Add, sum_E[c], w * E[c], sample, active)
         dr.scatter_reduce(dr.ReduceOp.Add, sum_w, w, sample, active)

@@ -39,15 +39,15 @@ def test_every_valid_sample_covered():
     sampler.seed(0, grid.count)
     gb = gbuffer.build(scene, sensor, sampler, grid)
     settings = hemisphere.RecordSettings(hemisphere.Stratification.of(32), a, 2.0, 64.0)
-    buffer = splat.SplatBuffer(grid.count)
+    buffer = splat.SplatBuffer(grid.count, a)
     result = placement.place_parallel(
-        gb, grid, buffer, a,
+        gb, grid, buffer,
         compute=lambda pts, i: hemisphere.compute_records(scene, pts, settings, seed=i),
-        splat_new=lambda r: splat.splat(r, gb, sensor, grid, a, buffer),
+        splat_new=lambda r: splat.splat(r, gb, sensor, grid, buffer),
         start_cell=64, max_new=10**6, max_passes=64)
     assert result.uncovered == 0 and result.passes < 20
-    fresh = splat.SplatBuffer(grid.count)
-    splat.splat(result.records, gb, sensor, grid, a, fresh)
+    fresh = splat.SplatBuffer(grid.count, a)
+    splat.splat(result.records, gb, sensor, grid, fresh)
     valid = np.array(gb.valid)
     assert valid.mean() > 0.9
     assert np.all(np.array(fresh.w)[valid] >= 1 / a)

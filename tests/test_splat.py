@@ -2,6 +2,7 @@
 
 import mitsuba as mi
 import numpy as np
+import pytest
 
 from conftest import cornell, splat_integrator
 from mi_splat import gbuffer, splat
@@ -18,9 +19,10 @@ def centre_gbuffer(scene):
     return gb, (h, w)
 
 
-def gather_numpy(gb, rec, a):
+def gather_numpy(gb, rec, a, smooth=False):
     """Eq. (1) at every pixel by looping over nothing but NumPy broadcasting:
-    every record against every G-buffer point, no bounding boxes."""
+    every record against every G-buffer point, no bounding boxes.  With
+    ``smooth`` the accumulated weight is w - 1/a."""
     p, n = gb['p'][:, None, :].astype(np.float64), gb['n'][:, None, :].astype(np.float64)
     pk, nk = rec['p'][None].astype(np.float64), rec['n'][None].astype(np.float64)
     Rk = rec['R'][None].astype(np.float64)
@@ -34,20 +36,22 @@ def gather_numpy(gb, rec, a):
     E = rec['E'][None] + np.einsum('kcj,ikj->ikc', rec['grad_r'], cross) \
         + np.einsum('kcj,ikj->ikc', rec['grad_t'], d)                       # Eq. (8)
     E = np.maximum(E, 0)
-    w = np.where(ok, w, 0.0)
+    w = np.where(ok, w - 1.0 / a if smooth else w, 0.0)
     sw = w.sum(1)
     sE = np.einsum('ik,ikc->ic', w, E)
     return np.where(sw[:, None] > 0, sE / np.maximum(sw, 1e-30)[:, None], 0.0), sw
 
 
-def test_splat_equals_gather(cornell_small):
+@pytest.mark.parametrize('weighting', ['smooth', 'paper'])
+def test_splat_equals_gather(cornell_small, weighting):
     a = 0.2
-    integ = splat_integrator(accuracy=a, hemisphere_samples=64, max_radius=12)
+    integ = splat_integrator(accuracy=a, hemisphere_samples=64, max_radius=12,
+                             weighting=weighting)
     mi.render(cornell_small, integrator=integ, spp=2)
     assert len(integ.cache) > 50
     img = np.array(integ.splat(integ.cache, cornell_small))
     gb, (h, w) = centre_gbuffer(cornell_small)
-    ref, sw = gather_numpy(gb, integ.cache.to_numpy(), a)
+    ref, sw = gather_numpy(gb, integ.cache.to_numpy(), a, weighting == 'smooth')
     ref = ref.reshape(h, w, 3)
     assert img.shape == (h, w, 3)
     covered = sw.reshape(h, w) > 0
