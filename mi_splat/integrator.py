@@ -234,73 +234,69 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         sample grid and per-sample layers (``rgb``, ``direct``, ...)."""
         timer = _StageTimer()
         self._bind_scene(scene)
-        film = sensor.film()
-        sampler, spp = self._prepare(sensor, seed, spp)
-        grid = SampleGrid.of(film, spp)
+        sampler, grid = self._prepare(sensor, seed, spp)
         cached = len(self.cache)
 
-        with timer('gbuffer'):                                   # Step 1
+        with timer('gbuffer'):                                        # Step 1
             gb = gbuffer.build(scene, sensor, sampler, grid, self.hide_emitters)
-
         buffer = self._splat_buffer(grid.count)
-        pairs = [0]
+        work = {'pairs': 0}
 
-        def splat_records(records):
+        def splat_records(records):                                   # Algorithm 1
             with timer('splat'):
-                pairs[0] += splat.splat(records, gb, sensor, grid, buffer)
+                work['pairs'] += splat.splat(records, gb, sensor, grid, buffer)
 
-        def compute(points, pass_index):
+        def compute_records(points, pass_index):
             with timer('records'):
-                # Seeded by the render's seed and the cache's state, so that a
-                # render is reproducible and its passes are independent
-                return self._compute_records(scene, points,
-                                             (int(seed), cached, pass_index))
+                # Seeded by the render's seed and the cache's state: a render is
+                # reproducible and its passes are independent
+                return self._compute_records(scene, points, (int(seed), cached, pass_index))
 
-        result = placement.PlacementResult(None, 0, 0, 0)
+        placed = placement.PlacementResult(None, 0, 0, 0)
         if self._indirect_enabled:
-            splat_records(self.cache.records)                     # Step 2
-            max_new = max(0, self.max_records - cached)
-            if self.placement == 'parallel':                      # Steps 3 and 4
-                result = placement.place_parallel(
-                    gb, grid, buffer, compute, splat_records,
-                    start_cell=self.max_radius, max_new=max_new, max_passes=self.max_passes,
-                    timer=timer)
-            else:
-                result = placement.place_sequential(
-                    gb, grid, buffer, compute, splat_records, max_new)
-            self.cache.append(result.records)
-            if result.uncovered > 0:
-                mi.Log(mi.LogLevel.Warn,
-                       f'radiance_cache_splat: {result.uncovered} samples left without a '
-                       f'record (max_records={self.max_records}, max_passes='
-                       f'{self.max_passes}); their indirect light is zero')
+            splat_records(self.cache.records)                         # Step 2
+            placed = self._place(gb, grid, buffer, compute_records,   # Steps 3 and 4
+                                 splat_records, timer, max(0, self.max_records - cached))
+            self.cache.append(placed.records)
 
         with timer('direct'):
-            Ld = mi.Color3f(0.0)
-            if self.max_depth == -1 or self.max_depth >= 2:
-                Ld = direct.direct_image(scene, sampler, gb.o, gb.d, self.emitter_samples,
-                                         self.bsdf_samples)
-                dr.eval(Ld)
-
+            Ld = self._direct(scene, sampler, gb)
         with timer('compose'):
-            E = buffer.normalized()                               # Eq. (1)
-            indirect = dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0)  # Eq. (6)
-            direct_part = gb.Le + mi.Color3f(Ld)
-            layers = {'rgb': (direct_part + indirect) * gb.weight,
-                      'direct': direct_part * gb.weight, 'indirect': indirect * gb.weight,
-                      'irradiance': E, 'weight': buffer.w}
-            dr.eval(*layers.values())
+            layers = _compose(gb, buffer, Ld)                         # normalise, combine
 
         direct_rays = self.emitter_samples + self.bsdf_samples if self.max_depth != 1 else 0
-        rays = grid.count * (1 + direct_rays) + result.rays
         self.stats = {
             'records': len(self.cache), 'new_records': len(self.cache) - cached,
-            'passes': result.passes, 'uncovered': result.uncovered,
-            'converged': result.uncovered == 0, 'rays': rays,
+            'passes': placed.passes, 'uncovered': placed.uncovered,
+            'converged': placed.uncovered == 0,
+            'rays': grid.count * (1 + direct_rays) + placed.rays,
             'hemisphere_samples': self.strat.count, 'samples': grid.count,
-            'splat_pairs': pairs[0], 'seconds': timer.seconds(),
+            'splat_pairs': work['pairs'], 'seconds': timer.seconds(),
         }
         return gb, grid, layers
+
+    def _place(self, gb, grid, buffer, compute_records, splat_records, timer, max_new):
+        if self.placement == 'parallel':
+            placed = placement.place_parallel(
+                gb, grid, buffer, compute_records, splat_records, start_cell=self.max_radius,
+                max_new=max_new, max_passes=self.max_passes, timer=timer)
+        else:
+            placed = placement.place_sequential(gb, grid, buffer, compute_records,
+                                                splat_records, max_new)
+        if placed.uncovered > 0:
+            mi.Log(mi.LogLevel.Warn,
+                   f'radiance_cache_splat: {placed.uncovered} samples left without a record '
+                   f'(max_records={self.max_records}, max_passes={self.max_passes}); '
+                   'their indirect light is zero')
+        return placed
+
+    def _direct(self, scene, sampler, gb):
+        if self.max_depth == 1:
+            return mi.Color3f(0.0)
+        Ld = mi.Color3f(direct.direct_image(scene, sampler, gb.o, gb.d, self.emitter_samples,
+                                            self.bsdf_samples))
+        dr.eval(Ld)
+        return Ld
 
     def _splat_buffer(self, count):
         return splat.SplatBuffer(count, self.accuracy, smooth=self.weighting == 'smooth')
@@ -319,6 +315,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         return records, rays
 
     def _prepare(self, sensor, seed, spp):
+        """A seeded clone of the sensor's sampler and the sample grid."""
         film = sensor.film()
         sampler = sensor.sampler().clone()
         if spp != 0:
@@ -328,7 +325,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         grid = SampleGrid.of(film, spp)
         sampler.seed(dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF), grid.count)
         film.prepare([])
-        return sampler, spp
+        return sampler, grid
 
     # =========================================================================
     #                               Record cache
@@ -391,6 +388,19 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 # =============================================================================
 #                                   Helpers
 # =============================================================================
+
+def _compose(gb, buffer, Ld) -> dict:
+    """Normalise the splat buffer (Eq. 1), turn irradiance into outgoing
+    diffuse radiance (Eq. 6: rho / pi E) and add direct light and visible
+    emission; per-sample layers, weighted by the sensor's sampling weight."""
+    E = buffer.normalized()
+    indirect = dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0)
+    direct_part = gb.Le + Ld
+    layers = {'rgb': (direct_part + indirect) * gb.weight, 'direct': direct_part * gb.weight,
+              'indirect': indirect * gb.weight, 'irradiance': E, 'weight': buffer.w}
+    dr.eval(*layers.values())
+    return layers
+
 
 class _StageTimer:
     """Wall-clock seconds per stage, synchronising the device at stage ends
