@@ -14,6 +14,7 @@ import pathlib
 
 from equal_error import main as equal_error
 
+RESULTS = pathlib.Path(__file__).resolve().parent / 'results'
 PAPER = {'sibenik': {'triangles': '80K', 'accuracy': 0.15, 'radiance_s': 425, 'paper_s': 14.3},
          'sponza': {'triangles': '66K', 'accuracy': 0.1, 'radiance_s': 645, 'paper_s': 13.7}}
 
@@ -26,9 +27,16 @@ def main():
     p.add_argument('--runs', type=int, default=3)
     p.add_argument('--ref-spp', type=int, default=2048)
     p.add_argument('--path-spp', default='8,16,32,64,128,256')
+    p.add_argument('--reuse', action='store_true',
+                   help='build the table from results/<scene>_<res>_a<a>.json of earlier '
+                        'runs of equal_error.py where they exist')
     args = p.parse_args()
     results = {}
     for scene, paper in PAPER.items():
+        saved = RESULTS / f"{scene}_{args.res}_a{paper['accuracy']}.json"
+        if args.reuse and saved.exists():
+            results[scene] = json.loads(saved.read_text())
+            continue
         results[scene] = equal_error([
             '--scene', scene, '--res', str(args.res), '--accuracy', str(paper['accuracy']),
             '--spp', str(args.spp), '--emitter-samples', str(args.emitter_samples),
@@ -54,12 +62,14 @@ def main():
     row('paper: speedup over Radiance', lambda s, r, p: f"{p['radiance_s'] / p['paper_s']:.1f}x")
     table = '\n'.join(rows)
     print('\n' + table)
-    out = pathlib.Path(__file__).resolve().parent / 'results' / f'table1_{args.res}.json'
+    out = RESULTS / f'table1_{args.res}.json'
     out.write_text(json.dumps({'results': results, 'table': table}, indent=2))
 
 
 def tri(scene):
     import mitsuba as mi
+    if mi.variant() is None:
+        mi.set_variant('llvm_ad_rgb')
     path = pathlib.Path(__file__).resolve().parents[1] / 'scenes' / 'meshes' / f'{scene}.ply'
     return f'{mi.load_dict({"type": "ply", "filename": str(path)}).face_count() / 1000:.0f}K'
 
