@@ -41,19 +41,24 @@ def machine():
            f'Dr.Jit {dr.__version__}'
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    p.add_argument('--scene', default='cornell_box')
-    p.add_argument('--variant', default='llvm_ad_rgb')
+def add_render_arguments(p):
+    """The settings shared by this benchmark and table1.py."""
     p.add_argument('--res', type=int, default=1000)
-    p.add_argument('--accuracy', type=float, default=0.15)
     p.add_argument('--spp', type=int, default=4)
     p.add_argument('--emitter-samples', type=int, default=16)
     p.add_argument('--hemisphere-samples', type=int, default=1024)
     p.add_argument('--runs', type=int, default=3)
     p.add_argument('--ref-spp', type=int, default=2048)
     p.add_argument('--path-spp', default='8,16,32,64,128,256')
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--scene', default='cornell_box')
+    p.add_argument('--variant', default='llvm_ad_rgb')
+    p.add_argument('--accuracy', type=float, default=0.15)
+    args = add_render_arguments(p).parse_args(argv)
 
     mi.set_variant(args.variant)
     import mi_splat  # noqa: F401

@@ -12,7 +12,7 @@ import argparse
 import json
 import pathlib
 
-from equal_error import main as equal_error
+from equal_error import add_render_arguments, main as equal_error
 
 RESULTS = pathlib.Path(__file__).resolve().parent / 'results'
 PAPER = {'sibenik': {'triangles': '80K', 'accuracy': 0.15, 'radiance_s': 425, 'paper_s': 14.3},
@@ -20,13 +20,7 @@ PAPER = {'sibenik': {'triangles': '80K', 'accuracy': 0.15, 'radiance_s': 425, 'p
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    p.add_argument('--res', type=int, default=1000)
-    p.add_argument('--spp', type=int, default=4)
-    p.add_argument('--emitter-samples', type=int, default=16)
-    p.add_argument('--runs', type=int, default=3)
-    p.add_argument('--ref-spp', type=int, default=2048)
-    p.add_argument('--path-spp', default='8,16,32,64,128,256')
+    p = add_render_arguments(argparse.ArgumentParser(description=__doc__.split('\n')[0]))
     p.add_argument('--reuse', action='store_true',
                    help='build the table from results/<scene>_<res>_a<a>.json of earlier '
                         'runs of equal_error.py where they exist')
@@ -40,7 +34,7 @@ def main():
         results[scene] = equal_error([
             '--scene', scene, '--res', str(args.res), '--accuracy', str(paper['accuracy']),
             '--spp', str(args.spp), '--emitter-samples', str(args.emitter_samples),
-            '--runs', str(args.runs), '--ref-spp', str(args.ref_spp),
+            '--hemisphere-samples', str(args.hemisphere_samples), '--runs', str(args.runs), '--ref-spp', str(args.ref_spp),
             '--path-spp', args.path_spp])
     rows = ['| | Sibenik | Sponza |', '|---|---|---|']
 
