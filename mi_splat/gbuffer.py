@@ -84,7 +84,7 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     """Cast one camera ray per sample of ``grid`` and record what it hits.
 
     With ``centered`` every sample sits at its pixel centre (used by
-    :func:`mi_splat.splat.splat_image`); otherwise it is jittered with
+    ``RadianceCacheSplatIntegrator.splat``); otherwise it is jittered with
     ``sampler``.
     """
     film = sensor.film()
