@@ -55,6 +55,14 @@ class SampleGrid:
         return SampleGrid(size[0], size[1], spp, tuple(origin), crop_offset,
                           tuple(int(v) for v in film.crop_size()))
 
+    @staticmethod
+    def centres(film: mi.Film) -> 'SampleGrid':
+        """One sample per pixel of the crop window, no filter border (for
+        G-buffers at pixel centres)."""
+        w, h = [int(v) for v in film.crop_size()]
+        offset = tuple(int(v) for v in film.crop_offset())
+        return SampleGrid(w, h, 1, offset, offset, (w, h))
+
     def pixel_of(self, index):
         """Grid pixel (x, y) of sample ``index``, as unsigned integers."""
         q = index // self.spp if self.spp > 1 else index

@@ -355,10 +355,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         give at one G-buffer point per pixel centre, ``(x + 0.5, y + 0.5) / size``
         (zero where no record contributes)."""
         sensor = _sensor(scene, sensor)
-        film = sensor.film()
-        w, h = [int(v) for v in film.crop_size()]
-        offset = tuple(int(v) for v in film.crop_offset())
-        grid = SampleGrid(w, h, 1, offset, offset, (w, h))
+        grid = SampleGrid.centres(sensor.film())
+        w, h = grid.width, grid.height
         with dr.suspend_grad():
             gb = gbuffer.build(scene, sensor, None, grid, centered=True)
             buffer = self._splat_buffer(grid.count)
@@ -372,12 +370,9 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         img = np.zeros((h, w, 1), np.float32)
         if len(self.cache) == 0:
             return img
-        it = dr.zeros(mi.Interaction3f, len(self.cache))
-        it.p = self.cache.records.p
-        ds, _ = sensor.sample_direction(it, mi.Point2f(0.5))
-        local_z = np.array((sensor.world_transform().inverse() @ it.p).z)
-        uv = np.array(ds.uv).T
-        ok = (local_z > 0) & np.all(np.isfinite(uv), axis=1)
+        uv, in_front = splat.project(sensor, self.cache.records.p)
+        uv = np.array(uv).T
+        ok = np.array(in_front, dtype=bool) & np.all(np.isfinite(uv), axis=1)
         x = np.floor(uv[ok, 0]).astype(np.int64)
         y = np.floor(uv[ok, 1]).astype(np.int64)
         inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)

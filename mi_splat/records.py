@@ -90,7 +90,7 @@ class RecordCache:
             arrays = {k: f[k] for k in RecordSet.FIELDS}
         if arrays['R'].shape[0] == 0:
             return cls()
-        return cls(RecordSet.from_arrays(arrays))
+        return cls.from_numpy(arrays)
 
     @classmethod
     def from_numpy(cls, arrays: dict) -> 'RecordCache':

@@ -67,6 +67,19 @@ class SplatBuffer:
 #                      Bounding boxes of the spheres I_k
 # ----------------------------------------------------------------------------
 
+def project(sensor: mi.Sensor, p: mi.Point3f):
+    """Film position of points ``p`` in pixels relative to the crop window, by
+    the sensor's own projection (``Sensor.sample_direction``), and whether
+    each lies in front of the near plane (the projection mirrors points
+    behind the camera instead of rejecting them)."""
+    it = dr.zeros(mi.Interaction3f, dr.width(p))
+    it.p = p
+    ds, _ = sensor.sample_direction(it, mi.Point2f(0.5))
+    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
+    in_front = (sensor.world_transform().inverse() @ p).z > near
+    return ds.uv, in_front
+
+
 def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accuracy: float):
     """Inclusive pixel box (x0, y0, x1, y1) on ``grid`` of each record's sphere
     of influence, and whether it is non-empty.
@@ -77,22 +90,17 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
     whole grid.  Sensors with an aperture get the whole grid too: a point's
     image is not a single position there.
     """
-    K = len(records)
     r = accuracy * records.R
     gw, gh = grid.width, grid.height
     shift = mi.ScalarVector2f(grid.crop_offset) - mi.ScalarVector2f(grid.origin)
     lo = mi.Vector2f(dr.inf)
     hi = mi.Vector2f(-dr.inf)
     behind = mi.Bool(sensor.needs_aperture_sample())
-    to_local = sensor.world_transform().inverse()
-    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
-    it = dr.zeros(mi.Interaction3f, K)
     for corner in range(8):  # the cube's corners
         sign = mi.ScalarVector3f([1.0 if corner & (1 << a) else -1.0 for a in range(3)])
-        it.p = records.p + r * sign
-        behind |= (to_local @ it.p).z <= near
-        ds, _ = sensor.sample_direction(it, mi.Point2f(0.5))
-        uv = ds.uv + shift
+        uv, in_front = project(sensor, records.p + r * sign)
+        behind |= ~in_front
+        uv = uv + shift
         lo = dr.minimum(lo, uv)
         hi = dr.maximum(hi, uv)
     x0 = dr.select(behind, 0, dr.clip(mi.Int32(dr.floor(lo.x)) - 1, 0, gw - 1))

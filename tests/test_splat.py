@@ -10,13 +10,12 @@ from mi_splat.gbuffer import SampleGrid
 from mi_splat.records import RecordCache
 
 
-def centre_gbuffer(scene):
-    film = scene.sensors()[0].film()
-    w, h = [int(v) for v in film.crop_size()]
-    o = tuple(int(v) for v in film.crop_offset())
-    grid = SampleGrid(w, h, 1, o, o, (w, h))
-    gb = gbuffer.build(scene, scene.sensors()[0], None, grid, centered=True).to_numpy()
-    return gb, (h, w)
+def centre_gbuffer(scene, sensor=None):
+    """The G-buffer at pixel centres (as integrator.splat builds it), in NumPy."""
+    sensor = sensor or scene.sensors()[0]
+    grid = SampleGrid.centres(sensor.film())
+    gb = gbuffer.build(scene, sensor, None, grid, centered=True).to_numpy()
+    return gb, (grid.height, grid.width)
 
 
 def gather_numpy(gb, rec, a, smooth=False):
@@ -79,12 +78,6 @@ def test_record_outside_weight_bound_contributes_nothing(cornell_small):
     np.testing.assert_allclose(img[inside], ref[inside], rtol=1e-4, atol=1e-6)
 
 
-def gbuffer_points(scene, sensor, w, h, offset):
-    grid = SampleGrid(w, h, 1, offset, offset, (w, h))
-    gb = gbuffer.build(scene, sensor, None, grid, centered=True)
-    return np.array(gb.p).T.reshape(h, w, 3)
-
-
 def cornell_sensor(**film):
     """The Cornell box camera with the given film settings."""
     return mi.load_dict({
@@ -108,8 +101,9 @@ def test_crop_window_matches_full_image():
     assert img.shape == (20, 24, 3)
     # Compare where both cameras hit the same point: a pixel centre aimed
     # exactly at the crack between two walls may slip through in one of them
-    p_full = gbuffer_points(scene, full, 40, 40, (0, 0))[5:25, 8:32]
-    p_crop = gbuffer_points(scene, crop, 24, 20, (8, 5))
+    (gb_full, _), (gb_crop, _) = centre_gbuffer(scene, full), centre_gbuffer(scene, crop)
+    p_full = gb_full['p'].reshape(40, 40, 3)[5:25, 8:32]
+    p_crop = gb_crop['p'].reshape(20, 24, 3)
     same = np.linalg.norm(p_full - p_crop, axis=-1) < 1e-4
     assert same.mean() > 0.99
     np.testing.assert_allclose(img[same], ref[5:25, 8:32][same], rtol=1e-4, atol=1e-6)
