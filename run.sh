@@ -6,6 +6,7 @@
 #   ./run.sh test [ARGS]    run the test suite (ARGS go to pytest)
 #   ./run.sh bench [ARGS]   run benchmarks/cornell_box.py
 #   ./run.sh bench-table1   the paper's Table 1 (Sibenik, Sponza) re-measured
+#   ./run.sh bench-glossy   the glossy Cornell box with the paper's radiance-caching settings
 #   ./run.sh setup          only install: libLLVM >= 16, .venv, the package
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
@@ -51,5 +52,6 @@ case "$cmd" in
     test)  setup; exec .venv/bin/python -m pytest -q "$@" ;;
     bench) setup; exec .venv/bin/python benchmarks/cornell_box.py "$@" ;;
     bench-table1) setup; exec .venv/bin/python benchmarks/table1.py "$@" ;;
-    *)     sed -n '2,10p' "$0"; exit 2 ;;
+    bench-glossy) setup; exec .venv/bin/python benchmarks/cornell_glossy.py "$@" ;;
+    *)     sed -n '2,11p' "$0"; exit 2 ;;
 esac

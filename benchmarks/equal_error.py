@@ -58,6 +58,9 @@ def main(argv=None):
     p.add_argument('--scene', default='cornell_box')
     p.add_argument('--variant', default='llvm_ad_rgb')
     p.add_argument('--accuracy', type=float, default=0.15)
+    p.add_argument('--radiance-accuracy', type=float, default=None,
+                   help='radiance records (glossy scenes); default: the plugin\'s')
+    p.add_argument('--hsh-order', default=None, help="'auto' or an order")
     args = add_render_arguments(p).parse_args(argv)
 
     mi.set_variant(args.variant)
@@ -73,9 +76,14 @@ def main(argv=None):
     scene = load_scene(scene_file, args.res)
 
     # ------------------------- radiance_cache_splat -------------------------
+    glossy = {}
+    if args.radiance_accuracy is not None:
+        glossy['radiance_accuracy'] = args.radiance_accuracy
+    if args.hsh_order is not None:
+        glossy['hsh_order'] = args.hsh_order if args.hsh_order == 'auto' else int(args.hsh_order)
     integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
                           'emitter_samples': args.emitter_samples,
-                          'hemisphere_samples': args.hemisphere_samples})
+                          'hemisphere_samples': args.hemisphere_samples, **glossy})
     _, cold = timed_render(scene, integ, args.spp, seed=0)
     runs = []
     for i in range(args.runs):
@@ -90,7 +98,7 @@ def main(argv=None):
     # Direct-light share of the error: the same render with 4x the emitter samples
     more = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
                          'emitter_samples': 4 * args.emitter_samples,
-                         'hemisphere_samples': args.hemisphere_samples})
+                         'hemisphere_samples': args.hemisphere_samples, **glossy})
     img4, _ = timed_render(scene, more, args.spp, seed=7)
     err4 = relmse(img4, ref)
 
@@ -107,13 +115,16 @@ def main(argv=None):
         'scene': args.scene, 'machine': machine(), 'res': args.res, 'accuracy': args.accuracy, 'spp': args.spp,
         'emitter_samples': args.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
         'first_render_s': cold, 'seconds': secs, 'stage_seconds': stage,
-        'records': stats['records'], 'passes': stats['passes'], 'rays': stats['rays'],
+        'records': stats['records'], 'radiance_records': stats['radiance_records'],
+        'harmonics': stats['harmonics'], **glossy,
+        'passes': stats['passes'], 'rays': stats['rays'],
         'rays_per_s': stats['rays'] / secs, 'splat_pairs': stats['splat_pairs'],
         'relmse': err, 'relmse_4x_emitter_samples': err4,
         'path_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1]} for c in curve],
         'path_equal_error_s': t_equal, 'speedup': t_equal / secs,
     }
-    out = ROOT / 'benchmarks' / 'results' / f'{args.scene}_{args.res}_a{args.accuracy}.json'
+    tag = f'_ra{args.radiance_accuracy}' if args.radiance_accuracy is not None else ''
+    out = ROOT / 'benchmarks' / 'results' / f'{args.scene}_{args.res}_a{args.accuracy}{tag}.json'
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
 
@@ -127,6 +138,11 @@ def main(argv=None):
             print(f'    {k:<10s} {v:7.3f} s')
     print(f'  records {stats["records"]}, passes {stats["passes"]}, '
           f'record-sample pairs in tiles {stats["splat_pairs"] / 1e6:.1f} M')
+    if stats['radiance_records']:
+        h = stats['harmonics']
+        print(f'  radiance records {stats["radiance_records"]} (HSH order {h["order"]}, '
+              f'{h["coefficients"]} coefficients x RGB), pairs: {h["flat_pairs"] / 1e6:.2f} M '
+              f'flat, {h["tilted_pairs"] / 1e6:.2f} M tilted; materials {h["materials"]}')
     print(f'  rays {stats["rays"] / 1e6:.1f} M, {stats["rays"] / secs / 1e6:.1f} M rays/s')
     print(f'  relMSE {err:.2e} (with 4x emitter samples: {err4:.2e})')
     print('\npath max_depth=3 (warm):')

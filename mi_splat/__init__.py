@@ -1,7 +1,8 @@
 """mi_splat: Radiance Cache Splatting (Gautron et al., EGSR 2005) for Mitsuba 3.
 
-Importing the package registers the ``radiance_cache_splat`` integrator with
-Mitsuba for the current variant and for every variant set later::
+Importing the package registers the ``radiance_cache_splat`` integrator and
+the ``phong`` BSDF with Mitsuba for the current variant and for every
+variant set later::
 
     import mitsuba as mi
     mi.set_variant('llvm_ad_rgb')
@@ -33,6 +34,12 @@ def register(variant: str | None = None):
     variant = variant or mi.variant()
     if variant is None:
         return
+    # The phong BSDF works in every variant
+    phong = importlib.import_module('.bsdfs.phong', __name__)
+    if phong.VARIANT != variant:
+        phong = importlib.reload(phong)
+    bsdf_cls = phong.PhongBSDF
+    mi.register_bsdf(phong.PLUGIN_NAME, lambda props: bsdf_cls(props))
     if not (variant.startswith('llvm_') or variant.startswith('cuda_')):
         mi.register_integrator(PLUGIN_NAME, _scalar_factory)
         return

@@ -74,3 +74,30 @@ def direct_image(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vect
     ray = mi.Ray3f(o, d)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
     return reflected_direct(scene, sampler, si, emitter_samples, bsdf_samples, si.is_valid())
+
+
+GLOSSY_OR_SPECULAR = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DeltaReflection
+
+
+@dr.syntax
+def traced_reflection(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vector3f,
+                      active: mi.Bool, samples: int, incident) -> mi.Spectrum:
+    """Indirect light reflected by the glossy and specular lobes along the
+    camera rays, where ``active``: ``samples`` BSDF samples of those lobes
+    only, each ray's incident radiance given by ``incident(sampler, ray,
+    active)`` (which excludes emission at its hit: direct light has it)."""
+    ray = mi.Ray3f(o, d)
+    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
+    active = mi.Bool(active) & si.is_valid()
+    bsdf = si.bsdf()
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, GLOSSY_OR_SPECULAR)
+    result = mi.Spectrum(0.0)
+    i = mi.UInt32(0)
+    while i < samples:
+        bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active),
+                                 active)
+        follow = active & (bs.pdf > 0) & dr.any(weight != 0)
+        L = incident(sampler, si.spawn_ray(si.to_world(bs.wo)), follow)
+        result += dr.select(follow, weight * L, 0.0) / samples
+        i += 1
+    return result

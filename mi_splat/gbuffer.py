@@ -14,6 +14,8 @@ import mitsuba as mi
 
 from .soa import SoA
 
+NONE = 0xFFFFFFFF   # material index of samples with no cached glossy lobe
+
 
 @dataclass(frozen=True)
 class SampleGrid:
@@ -80,20 +82,24 @@ class GBuffer(SoA):
     (a hit, facing a reflecting side, with non-zero diffuse reflectance);
     ``footprint`` the world-space size of one pixel at the hit's depth;
     ``pos`` the film position at which the sample is accumulated; ``o``,
-    ``d`` the camera ray; ``weight`` the sensor's sampling weight.
+    ``d`` the camera ray; ``weight`` the sensor's sampling weight; ``mat``
+    the glossy material whose lobe radiance records serve
+    (:mod:`mi_splat.brdf`; ``NONE`` elsewhere); ``traced`` whether the
+    sample's glossy or specular reflection of indirect light is traced.
     """
 
     FIELDS = ('p', 'n', 'ng', 'rho', 'Le', 'hit', 'valid', 'footprint', 'pos',
-              'o', 'd', 'weight')
+              'o', 'd', 'weight', 'mat', 'traced')
 
 
 def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
-          hide_emitters: bool = False, centered: bool = False) -> GBuffer:
+          hide_emitters: bool = False, centered: bool = False, materials=None) -> GBuffer:
     """Cast one camera ray per sample of ``grid`` and record what it hits.
 
     With ``centered`` every sample sits at its pixel centre (used by
     ``RadianceCacheSplatIntegrator.splat``); otherwise it is jittered with
-    ``sampler``.
+    ``sampler``.  ``materials`` (:class:`mi_splat.brdf.GlossyMaterials`)
+    marks glossy samples; without it no sample is glossy.
     """
     film = sensor.film()
     idx = dr.arange(mi.UInt32, grid.count)
@@ -124,6 +130,11 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     n = dr.select(front, si.sh_frame.n, -si.sh_frame.n)
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
 
+    if materials is not None and materials.materials:
+        mat, traced = materials.lookup(si.bsdf(), hit & front)
+    else:
+        mat, traced = mi.UInt32(NONE), mi.Bool(False)
+
     # World-space size of one pixel at the hit: distance between the ray and
     # its one-pixel differentials at depth t
     t = dr.select(hit, si.t, 0.0)
@@ -139,4 +150,5 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
                    ng=mi.Vector3f(ng), rho=mi.Color3f(rho), Le=mi.Color3f(Le),
                    hit=hit, valid=valid, footprint=footprint, pos=pos,
                    o=mi.Point3f(ray.o), d=mi.Vector3f(ray.d),
-                   weight=mi.Color3f(weight)).eval()
+                   weight=mi.Color3f(weight), mat=mi.UInt32(dr.select(hit, mat, NONE)),
+                   traced=hit & traced).eval()

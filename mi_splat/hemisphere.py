@@ -27,7 +27,10 @@ import drjit as dr
 import mitsuba as mi
 
 from .direct import reflected_direct
-from .records import RecordSet
+import numpy as np
+
+from . import hsh
+from .records import RadianceRecordSet, RecordSet
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,15 @@ def _outer(color: mi.Color3f, v: mi.Vector3f) -> mi.Matrix3f:
                        color[2] * v.x, color[2] * v.y, color[2] * v.z)
 
 
-def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator):
+def incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, active=True):
+    """Radiance arriving along ``ray`` *excluding* emission at its hit (see
+    :func:`_incident_radiance`); zero where ``active`` is false."""
+    ray = mi.Ray3f(ray)
+    L, _, _ = _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, active)
+    return L
+
+
+def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, active=True):
     """Radiance arriving along hemisphere rays, *excluding* emission at the hit.
 
     First bounce: direct light reflected at the hit (NEE).  With
@@ -86,7 +97,7 @@ def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator):
     radiance along it, and the emission at its first vertex (light the NEE
     above has already counted) is subtracted exactly.
     """
-    si = scene.ray_intersect(ray)
+    si = scene.ray_intersect(ray, active)
     hit = si.is_valid()
     L = reflected_direct(scene, sampler, si, 1, 0, hit)
     if extra_bounces > 0:
@@ -104,25 +115,40 @@ def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator):
 
 def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
                     seed: int, path_integrator=None):
-    """Compute one record per entry of ``points``.
+    """Compute one irradiance record per entry of ``points``.
 
     Returns ``(RecordSet, rays)`` where ``rays`` counts the rays cast
     (hemisphere rays plus shadow rays of the hits, plus path rays of extra
     bounces as a lower bound).  ``seed`` must differ between calls that
     should be independent.
     """
+    return _chunked(points, settings, RecordSet, lambda sub, c: _compute_chunk(
+        scene, sub, settings, seed * 7919 + c, path_integrator))
+
+
+def compute_radiance_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
+                             order: int, accuracy: float, seed: int, path_integrator=None):
+    """Compute one radiance record (HSH order ``order``) per entry of
+    ``points``; ``accuracy`` is the radiance accuracy (for the radius clamp).
+    Returns ``(RadianceRecordSet, rays)``."""
+    return _chunked(points, settings, RadianceRecordSet, lambda sub, c: _radiance_chunk(
+        scene, sub, settings, order, accuracy, seed * 7919 + c, path_integrator))
+
+
+def _chunked(points, settings, kind, compute):
+    """Run ``compute(sub_points, chunk_index)`` over chunks of at most
+    ``settings.max_lanes`` hemisphere samples and join the results."""
     K = dr.width(points.p)
-    S = settings.strat.count
-    chunk = max(1, settings.max_lanes // S)
+    chunk = max(1, settings.max_lanes // settings.strat.count)
     parts, rays = [], 0
     for c, start in enumerate(range(0, K, chunk)):
         index = dr.arange(mi.UInt32, min(K, start + chunk) - start) + dr.opaque(mi.UInt32, start)
         sub = RecordPoints(*[dr.gather(type(v), v, index) for v in
                              (points.p, points.n, points.ng, points.footprint)])
-        rec, r = _compute_chunk(scene, sub, settings, seed * 7919 + c, path_integrator)
+        rec, r = compute(sub, c)
         parts.append(rec)
         rays += r
-    return RecordSet.concat(parts), rays
+    return kind.concat(parts), rays
 
 
 def _jitter(cell_index, seed):
@@ -141,16 +167,20 @@ def _cell_direction(j, k, u, M, N):
     return sin_t, cos_t, sin_p, cos_p
 
 
-def _compute_chunk(scene, points, settings, seed, path_integrator):
+def _trace(scene, points, settings, seed, jitter, path_integrator, uniform=False):
+    """Cast the stratified hemisphere rays of a chunk of records.
+
+    Sample (record, j, k) lives at lane ``record * S + j * N + k``; ``jitter``
+    maps a lane to its jitter in the cell.  Cells have equal projected solid
+    angle (cosine-distributed samples) or, with ``uniform``, equal solid angle
+    (``cos(theta) in [1 - (j+1)/M, 1 - j/M]``).  Returns the incident radiance
+    ``L``, the hit distance ``r`` (inf for escaped rays), both evaluated, and
+    the number of rays cast."""
     M, N = settings.strat.M, settings.strat.N
     S = M * N
     K = dr.width(points.p)
-    seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
     sampler = mi.load_dict({'type': 'independent'})
-    sampler.seed(seed_u, K * S)
-
-    # ------------------- Stratified hemisphere rays -------------------
-    # Sample (record, j, k) lives at lane record * S + j * N + k.
+    sampler.seed(dr.opaque(mi.UInt32, seed & 0xFFFFFFFF), K * S)
     lane = dr.arange(mi.UInt32, K * S)
     rec = lane // S
     cell = lane - rec * S
@@ -160,7 +190,11 @@ def _compute_chunk(scene, points, settings, seed, path_integrator):
     it = dr.zeros(mi.Interaction3f, K * S)
     it.p = dr.gather(mi.Point3f, points.p, rec)
     it.n = dr.gather(mi.Vector3f, points.ng, rec)
-    sin_t, cos_t, sin_p, cos_p = _cell_direction(j, k, _jitter(lane, seed_u), M, N)
+    u = jitter(lane, cell)
+    sin_t, cos_t, sin_p, cos_p = _cell_direction(j, k, u, M, N)
+    if uniform:
+        cos_t = 1.0 - (mi.Float(j) + u.x) / M
+        sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
     d = frame.to_world(mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t))
 
     L, r, hit = _incident_radiance(scene, sampler, it.spawn_ray(d),
@@ -168,7 +202,21 @@ def _compute_chunk(scene, points, settings, seed, path_integrator):
     L = mi.Color3f(L)
     dr.eval(L, r)
     hits = int(dr.count(dr.isfinite(r))[0])   # (r is evaluated; hit is not)
-    rays = K * S + hits * (1 + settings.extra_bounces)
+    return L, r, K * S + hits * (1 + settings.extra_bounces)
+
+
+def _clamp_radius(R, points, settings, accuracy):
+    """Clamp ``R`` so that the splat radius a R lies within [min, max] pixels."""
+    return dr.clip(R, settings.min_radius * points.footprint / accuracy,
+                   settings.max_radius * points.footprint / accuracy)
+
+
+def _compute_chunk(scene, points, settings, seed, path_integrator):
+    M, N = settings.strat.M, settings.strat.N
+    S = M * N
+    seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
+    L, r, rays = _trace(scene, points, settings, seed,
+                        lambda lane, cell: _jitter(lane, seed_u), path_integrator)
 
     sums = _reduce_columns(points, L, r, M, N, seed_u)
     dr.eval(*sums)
@@ -180,10 +228,7 @@ def _compute_chunk(scene, points, settings, seed, path_integrator):
     E = mi.Color3f(sums[0], sums[1], sums[2]) * (dr.pi / S)
     inv_r_sum = sums[3]
     R = dr.select(inv_r_sum > 0, S / inv_r_sum, dr.inf)   # harmonic mean distance
-    # Clamp so that the splat radius a R lies within [min, max] pixels
-    a = settings.accuracy
-    R = dr.clip(R, settings.min_radius * points.footprint / a,
-                settings.max_radius * points.footprint / a)
+    R = _clamp_radius(R, points, settings, settings.accuracy)
     grad_r = mi.Matrix3f(*sums[4:13])
     grad_t = mi.Matrix3f(*sums[13:22])
     # Limit the translational gradient: |grad_t,c| R <= E_c, so that Eq. (8)
@@ -262,3 +307,109 @@ def _reduce_columns(points, L, r, M, N, seed_u):
 
     return [E[0], E[1], E[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
         + [gt[a][b] for a in range(3) for b in range(3)]
+
+
+# ----------------------------------------------------------------------------
+#                 Radiance records: HSH projection and gradients
+# ----------------------------------------------------------------------------
+
+def _radiance_chunk(scene, points, settings, order, accuracy, seed, path_integrator):
+    """Radiance records of a chunk (Krivanek et al. 2005).
+
+    The M x N cells have equal solid angle (uniform, not cosine-distributed
+    samples: the projection has no cosine weight), so ``Omega_cell L_cell
+    H_i(w)`` is an unbiased estimate of each cell's share of a coefficient.
+    All records of the chunk share one jitter pattern (seeded per chunk), so
+    every record's samples have the same local directions and the
+    projection onto HSH and the gradient sums are dense matrix products of
+    the (records x samples) radiance with constant (samples x coefficients)
+    matrices, done by BLAS on the host:
+
+    * coefficient i: ``lambda_i = sum_cells L_cell H_i(w_cell) Omega_cell``;
+    * translational gradient (Ward and Heckbert 1992, with the cosine weight
+      of irradiance replaced by ``H_i``): a wall between cells moves as the
+      record moves; a wall at polar angle theta_j- between rings j-1 and j
+      of column k adds ``(L_jk - L_j-1,k) dphi sin(theta) cos(theta) / r
+      H_i(theta_j-, phi_k) u_k`` and a wall at azimuth phi_k- between
+      columns adds ``(L_jk - L_j,k-1) (theta_j+ - theta_j-) / r
+      H_i(theta_j, phi_k-) v_k``, r the nearer of the two hit distances.
+
+    The gradient is limited like the irradiance one, with the constant
+    coefficient standing for the irradiance: ``|grad lambda_0| R <= lambda_0``
+    (per channel, the same factor for every coefficient).
+    """
+    M, N = settings.strat.M, settings.strat.N
+    S = M * N
+    K = dr.width(points.p)
+    rng = np.random.default_rng(seed & 0x7FFFFFFF)
+    u = rng.random((S, 2)).astype(np.float32)           # one jitter pattern per chunk
+    ux, uy = mi.Float(u[:, 0]), mi.Float(u[:, 1])
+    L, r, rays = _trace(scene, points, settings, seed,
+                        lambda lane, cell: mi.Point2f(dr.gather(mi.Float, ux, cell),
+                                                      dr.gather(mi.Float, uy, cell)),
+                        path_integrator, uniform=True)
+    Ln = np.array(L).T.reshape(K, M, N, 3).astype(np.float64)
+    rn = np.array(r).reshape(K, M, N).astype(np.float64)
+
+    # Sample directions and cell geometry (float64)
+    u64 = u.astype(np.float64).reshape(M, N, 2)
+    j = np.arange(M)[:, None]
+    k = np.arange(N)[None, :]
+    theta = np.arccos(1.0 - (j + u64[..., 0]) / M)         # equal solid-angle rings
+    phi = 2 * np.pi * (k + u64[..., 1]) / N
+    dphi = 2 * np.pi / N
+    th_lo = np.arccos(1.0 - np.arange(M) / M)             # theta_j-
+    th_hi = np.arccos(1.0 - np.arange(1, M + 1) / M)      # theta_j+
+    omega = dphi * (np.cos(th_lo) - np.cos(th_hi))        # cell solid angle, per ring
+
+    def basis_at(th, ph):
+        d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+        return hsh.basis_np(order, d)                       # (M, N, n2)
+
+    n2 = hsh.count(order)
+    B = basis_at(theta, phi) * omega[:, None, None]
+    Lm = Ln.transpose(0, 3, 1, 2).reshape(K * 3, S)         # rows (record, channel)
+    lam = (Lm @ B.reshape(S, n2)).reshape(K, 3, n2)
+
+    # Translational gradient, record-local tangent axes (s, t)
+    phi_c = 2 * np.pi * (np.arange(N) + 0.5) / N
+    phi_b = 2 * np.pi * np.arange(N) / N
+    A_theta = basis_at(np.broadcast_to(th_lo[:, None], (M, N)), np.broadcast_to(phi_c, (M, N))) \
+        * (dphi * np.sin(th_lo) * np.cos(th_lo))[:, None, None]
+    A_theta[0] = 0.0                                          # no wall below ring 0
+    th_mid = 0.5 * (th_lo + th_hi)
+    A_phi = basis_at(np.broadcast_to(th_mid[:, None], (M, N)), np.broadcast_to(phi_b, (M, N))) \
+        * (th_hi - th_lo)[:, None, None]
+    with np.errstate(invalid='ignore'):
+        dL_theta = Ln - np.roll(Ln, 1, axis=1)
+        r_theta = np.minimum(rn, np.roll(rn, 1, axis=1))
+        dL_phi = Ln - np.roll(Ln, 1, axis=2)
+        r_phi = np.minimum(rn, np.roll(rn, 1, axis=2))
+    G_theta = dL_theta / np.maximum(r_theta, 1e-7)[..., None]
+    G_phi = dL_phi / np.maximum(r_phi, 1e-7)[..., None]
+    u_s, u_t = np.cos(phi_c), np.sin(phi_c)                  # u_k
+    v_s, v_t = -np.sin(phi_b), np.cos(phi_b)                 # v_k-
+
+    def wall_sum(G, A, axis_weight):
+        Gm = (G * axis_weight[None, None, :, None]).transpose(0, 3, 1, 2).reshape(K * 3, S)
+        return (Gm @ A.reshape(S, n2)).reshape(K, 3, n2)
+    grad_s = wall_sum(G_theta, A_theta, u_s) + wall_sum(G_phi, A_phi, v_s)
+    grad_t = wall_sum(G_theta, A_theta, u_t) + wall_sum(G_phi, A_phi, v_t)
+
+    # Harmonic-mean distance, clamped in screen space
+    inv_r = np.sum(1.0 / rn.reshape(K, S), axis=1)
+    R = np.where(inv_r > 0, S / np.where(inv_r > 0, inv_r, 1.0), np.inf)
+    R = np.array(_clamp_radius(mi.Float(R.astype(np.float32)), points, settings, accuracy),
+                 np.float64)
+
+    # Gradient limit: |grad lambda_0| R <= lambda_0 per channel
+    g0 = np.hypot(grad_s[..., 0], grad_t[..., 0]) * R[:, None]
+    lam0 = np.maximum(lam[..., 0], 0.0)
+    scale = np.where(g0 > lam0, lam0 / np.maximum(g0, 1e-30), 1.0)[..., None]
+    grad_s, grad_t = grad_s * scale, grad_t * scale
+
+    flat = lambda a: mi.Float(np.ascontiguousarray(a.transpose(0, 2, 1), np.float32).ravel())  # noqa: E731
+    records = RadianceRecordSet(order, mi.Point3f(points.p), mi.Vector3f(points.n),
+                                mi.Float(R.astype(np.float32)), flat(lam), flat(grad_s),
+                                flat(grad_t)).eval()
+    return records, rays

@@ -10,9 +10,10 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import direct, gbuffer, hemisphere, placement, splat
+from . import direct, gbuffer, hemisphere, hsh, placement, radiance_splat, splat
+from .brdf import GlossyMaterials
 from .gbuffer import SampleGrid
-from .records import RecordCache
+from .records import RadianceCache, RadianceRecordSet, RecordCache
 
 VARIANT = mi.variant()   # the variant this module's class was defined for
 
@@ -148,6 +149,14 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.max_passes = _number(props, 'max_passes', 64, int, lo=1)
         self.placement = _choice(props, 'placement', 'parallel', ('parallel', 'sequential'))
         self.weighting = _choice(props, 'weighting', 'paper', ('paper', 'smooth'))
+        self.radiance_accuracy = _number(props, 'radiance_accuracy', 0.2, float, lo=0.0,
+                                         hi=1.0, lo_open=True)
+        self.max_hsh_order = _number(props, 'max_hsh_order', 10, int, lo=1, hi=hsh.MAX_ORDER)
+        order = props.get('hsh_order', 'auto')
+        if order != 'auto':
+            order = _number(props, 'hsh_order', 0, int, lo=1, hi=hsh.MAX_ORDER)
+        self.hsh_order = order
+        self.trace_samples = _number(props, 'trace_samples', 1, int, lo=1)
 
         self.strat = hemisphere.Stratification.of(self.hemisphere_samples)
         extra = -1 if self.max_depth == -1 else max(0, self.max_depth - 3)
@@ -160,12 +169,15 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             max_radius=self.max_radius, extra_bounces=1 if extra != 0 else 0)
 
         self.cache = RecordCache()
+        self.radiance_cache = RadianceCache()
+        self.materials = None
         self.stats = {}
         self._scene_key, self._scene_shapes = None, []
 
     PARAMETERS = ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
                   'gradients', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
-                  'max_records', 'max_passes', 'placement', 'weighting')
+                  'max_records', 'max_passes', 'placement', 'weighting', 'radiance_accuracy',
+                  'hsh_order', 'max_hsh_order', 'trace_samples')
 
     def parameters(self) -> dict:
         """The plugin's parameters, as a dict ``mi.load_dict`` accepts."""
@@ -211,7 +223,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         with dr.suspend_grad():
             gb, grid, layers = self._render_samples(scene, sensor, seed, spp)
             film = sensor.film()
-            names = ['rgb', 'direct', 'indirect', 'irradiance', 'weight']
+            names = ['rgb', 'direct', 'indirect', 'glossy', 'irradiance', 'weight']
             channels = []
             for name in names:
                 v = layers[name]
@@ -233,62 +245,115 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         """Algorithm 2 over every sample of the film; returns the G-buffer, the
         sample grid and per-sample layers (``rgb``, ``direct``, ...)."""
         timer = _StageTimer()
-        self._bind_scene(scene)
+        with timer('tables'):
+            self._bind_scene(scene)
         sampler, grid = self._prepare(sensor, seed, spp)
-        cached = len(self.cache)
+        cached, cached_r = len(self.cache), len(self.radiance_cache)
+        glossy = self._radiance_enabled
 
         with timer('gbuffer'):                                        # Step 1
-            gb = gbuffer.build(scene, sensor, sampler, grid, self.hide_emitters)
+            gb = gbuffer.build(scene, sensor, sampler, grid, self.hide_emitters,
+                               materials=self.materials if glossy else None)
         buffer = self._splat_buffer(grid.count)
-        work = {'pairs': 0}
+        r_buffer = self._splat_buffer(grid.count, self.radiance_accuracy)
+        work = {'pairs': 0, 'candidates': 0, 'flat': 0, 'tilted': 0}
 
         def splat_records(records):                                   # Algorithm 1
             with timer('splat'):
                 work['pairs'] += splat.splat(records, gb, sensor, grid, buffer)
 
+        def splat_radiance(records):                                  # Eq. (9)
+            with timer('radiance_splat'):
+                done = radiance_splat.splat_radiance(records, gb, sensor, grid, r_buffer,
+                                                     self.materials)
+                for key, value in done.items():
+                    work[key] += value
+
+        # Seeded by the render's seed and the cache's state: a render is
+        # reproducible and its passes are independent
         def compute_records(points, pass_index):
             with timer('records'):
-                # Seeded by the render's seed and the cache's state: a render is
-                # reproducible and its passes are independent
                 return self._compute_records(scene, points, (int(seed), cached, pass_index))
 
-        placed = placement.PlacementResult(None, 0, 0, 0)
+        def compute_radiance(points, pass_index):
+            with timer('radiance_records'):
+                return self._compute_radiance_records(scene, points,
+                                                      (int(seed), cached_r, pass_index, 1))
+
+        kinds = []
         if self._indirect_enabled:
             splat_records(self.cache.records)                         # Step 2
-            placed = self._place(gb, grid, buffer, compute_records,   # Steps 3 and 4
-                                 splat_records, timer, max(0, self.max_records - cached))
-            self.cache.append(placed.records)
+            kinds.append(placement.RecordKind(buffer, gb.valid, compute_records, splat_records,
+                                              max(0, self.max_records - cached)))
+            if glossy:
+                splat_radiance(self.radiance_cache.records)
+                kinds.append(placement.RecordKind(
+                    r_buffer, gb.mat != gbuffer.NONE, compute_radiance, splat_radiance,
+                    max(0, self.max_records - cached_r), RadianceRecordSet.concat))
+            placed = self._place(gb, grid, kinds, timer)              # Steps 3 and 4
+            self.cache.append(placed[0].records)
+            if glossy:
+                self.radiance_cache.append(placed[1].records)
+        empty = placement.PlacementResult(None, 0, 0, 0)
+        placed_i = placed[0] if kinds else empty
+        placed_r = placed[1] if len(kinds) > 1 else empty
 
         with timer('direct'):
             Ld = self._direct(scene, sampler, gb)
+        with timer('traced'):
+            Lt, traced_rays = self._traced(scene, sampler, gb)
         with timer('compose'):
-            layers = _compose(gb, buffer, Ld)                         # normalise, combine
+            layers = _compose(gb, buffer, r_buffer, Ld, Lt)          # normalise, combine
 
         direct_rays = self.emitter_samples + self.bsdf_samples if self.max_depth != 1 else 0
+        uncovered = placed_i.uncovered + placed_r.uncovered
         self.stats = {
             'records': len(self.cache), 'new_records': len(self.cache) - cached,
-            'passes': placed.passes, 'uncovered': placed.uncovered,
-            'converged': placed.uncovered == 0,
-            'rays': grid.count * (1 + direct_rays) + placed.rays,
+            'radiance_records': len(self.radiance_cache),
+            'new_radiance_records': len(self.radiance_cache) - cached_r,
+            'passes': max(placed_i.passes, placed_r.passes), 'uncovered': uncovered,
+            'converged': uncovered == 0,
+            'rays': grid.count * (1 + direct_rays) + placed_i.rays + placed_r.rays + traced_rays,
             'hemisphere_samples': self.strat.count, 'samples': grid.count,
-            'splat_pairs': work['pairs'], 'seconds': timer.seconds(),
+            'splat_pairs': work['pairs'],
+            'harmonics': {
+                'materials': self.materials.summary() if self.materials else [],
+                'order': self.radiance_cache.order if glossy else 0,
+                'coefficients': hsh.count(self.materials.order) if glossy else 0,
+                'candidate_pairs': work['candidates'], 'flat_pairs': work['flat'],
+                'tilted_pairs': work['tilted']},
+            'seconds': timer.seconds(),
         }
         return gb, grid, layers
 
-    def _place(self, gb, grid, buffer, compute_records, splat_records, timer, max_new):
+    def _place(self, gb, grid, kinds, timer):
         if self.placement == 'parallel':
-            placed = placement.place_parallel(
-                gb, grid, buffer, compute_records, splat_records, start_cell=self.max_radius,
-                max_new=max_new, max_passes=self.max_passes, timer=timer)
+            placed = placement.place_parallel(gb, grid, kinds, start_cell=self.max_radius,
+                                              max_passes=self.max_passes, timer=timer)
         else:
-            placed = placement.place_sequential(gb, grid, buffer, compute_records,
-                                                splat_records, max_new)
-        if placed.uncovered > 0:
+            placed = placement.place_sequential(gb, grid, kinds)
+        left = sum(p.uncovered for p in placed)
+        if left > 0:
             mi.Log(mi.LogLevel.Warn,
-                   f'radiance_cache_splat: {placed.uncovered} samples left without a record '
+                   f'radiance_cache_splat: {left} samples left without a record '
                    f'(max_records={self.max_records}, max_passes={self.max_passes}); '
                    'their indirect light is zero')
         return placed
+
+    def _traced(self, scene, sampler, gb):
+        """Glossy and specular reflection of indirect light at samples whose
+        lobe is too sharp for the cache (``gb.traced``), by BSDF sampling."""
+        if not (self._radiance_enabled and self.materials.traced):
+            return mi.Color3f(0.0), 0
+        count = int(dr.count(gb.traced)[0])
+        if count == 0:
+            return mi.Color3f(0.0), 0
+        Lt = direct.traced_reflection(
+            scene, sampler, gb.o, gb.d, gb.traced, self.trace_samples,
+            lambda s, ray, active: hemisphere.incident_radiance(
+                scene, s, ray, self.record_settings.extra_bounces, self._path, active))
+        dr.eval(Lt)
+        return mi.Color3f(Lt), count * self.trace_samples * 2
 
     def _direct(self, scene, sampler, gb):
         if self.max_depth == 1:
@@ -298,8 +363,15 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         dr.eval(Ld)
         return Ld
 
-    def _splat_buffer(self, count):
-        return splat.SplatBuffer(count, self.accuracy, smooth=self.weighting == 'smooth')
+    def _splat_buffer(self, count, accuracy=None):
+        return splat.SplatBuffer(count, accuracy or self.accuracy,
+                                 smooth=self.weighting == 'smooth')
+
+    @property
+    def _radiance_enabled(self) -> bool:
+        """Whether this scene has glossy lobes the records serve (cached or traced)."""
+        return self._indirect_enabled and self.materials is not None \
+            and bool(self.materials.materials)
 
     @property
     def _indirect_enabled(self) -> bool:
@@ -312,6 +384,15 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         if not self.gradients:
             records.grad_r = dr.zeros(mi.Matrix3f, len(records))
             records.grad_t = dr.zeros(mi.Matrix3f, len(records))
+        return records, rays
+
+    def _compute_radiance_records(self, scene, points, key):
+        records, rays = hemisphere.compute_radiance_records(
+            scene, points, self.record_settings, self.materials.order, self.radiance_accuracy,
+            seed=hash(key) & 0x7FFFFFFF, path_integrator=self._path)
+        if not self.gradients:
+            records.grad_s = dr.zeros(mi.Float, dr.width(records.grad_s))
+            records.grad_t = dr.zeros(mi.Float, dr.width(records.grad_t))
         return records, rays
 
     def _prepare(self, sensor, seed, spp):
@@ -332,8 +413,9 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     # =========================================================================
 
     def clear_cache(self):
-        """Drop all records."""
+        """Drop all records (irradiance and radiance)."""
         self.cache.clear()
+        self.radiance_cache.clear()
 
     def _bind_scene(self, scene):
         """Records are reused across renders of the same scene only.
@@ -347,7 +429,10 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         shapes = list(scene.shapes())
         key = tuple(id(s) for s in shapes)
         if self._scene_key is not None and key != self._scene_key:
-            self.cache.clear()
+            self.clear_cache()
+        if key != self._scene_key or self.materials is None:
+            # The glossy BSDFs of the scene, their HSH orders and BRDF tables
+            self.materials = GlossyMaterials.of(scene, self.hsh_order, self.max_hsh_order)
         self._scene_key, self._scene_shapes = key, shapes
 
     def splat(self, cache: RecordCache, scene: mi.Scene, sensor=0) -> mi.TensorXf:
@@ -384,15 +469,20 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 #                                   Helpers
 # =============================================================================
 
-def _compose(gb, buffer, Ld) -> dict:
-    """Normalise the splat buffer (Eq. 1), turn irradiance into outgoing
-    diffuse radiance (Eq. 6: rho / pi E) and add direct light and visible
-    emission; per-sample layers, weighted by the sensor's sampling weight."""
+def _compose(gb, buffer, r_buffer, Ld, Lt) -> dict:
+    """Normalise the splat buffers (Eq. 1), turn irradiance into outgoing
+    diffuse radiance (Eq. 6: rho / pi E), add the glossy radiance of the
+    radiance records (already outgoing, Eq. 9) or of traced reflection, the
+    direct light and visible emission; per-sample layers, weighted by the
+    sensor's sampling weight."""
     E = buffer.normalized()
-    indirect = dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0)
+    diffuse = dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0)
+    glossy = dr.select(gb.mat != gbuffer.NONE, r_buffer.normalized(), 0.0) + Lt
+    indirect = diffuse + glossy
     direct_part = gb.Le + Ld
     layers = {'rgb': (direct_part + indirect) * gb.weight, 'direct': direct_part * gb.weight,
-              'indirect': indirect * gb.weight, 'irradiance': E, 'weight': buffer.w}
+              'indirect': indirect * gb.weight, 'glossy': glossy * gb.weight,
+              'irradiance': E, 'weight': buffer.w}
     dr.eval(*layers.values())
     return layers
 
@@ -401,7 +491,8 @@ class _StageTimer:
     """Wall-clock seconds per stage, synchronising the device at stage ends
     (Dr.Jit launches kernels asynchronously)."""
 
-    STAGES = ('gbuffer', 'pick', 'records', 'splat', 'direct', 'compose')
+    STAGES = ('tables', 'gbuffer', 'pick', 'records', 'splat', 'radiance_records',
+              'radiance_splat', 'direct', 'traced', 'compose')
 
     def __init__(self):
         self.t0 = time.perf_counter()

@@ -35,10 +35,27 @@ SEQUENTIAL_MAX_SAMPLES = 1 << 18
 
 @dataclass
 class PlacementResult:
-    records: RecordSet | None   # the new records (already splatted)
+    records: object | None      # the new records (already splatted)
     passes: int
     uncovered: int              # valid samples still uncovered at the end
     rays: int
+
+
+@dataclass
+class RecordKind:
+    """One kind of record that placement provides (irradiance records at
+    diffuse samples, radiance records at glossy ones).
+
+    ``buffer`` is the kind's splat buffer and ``valid`` the samples it must
+    cover; ``compute(points, pass_index) -> (records, rays)`` builds records
+    and ``splat_new(records)`` accumulates them into ``buffer``;
+    ``concat(parts)`` joins record sets; at most ``max_new`` are made."""
+    buffer: SplatBuffer
+    valid: mi.Bool
+    compute: Callable
+    splat_new: Callable
+    max_new: int
+    concat: Callable = RecordSet.concat
 
 
 def _points(gb: GBuffer, index) -> RecordPoints:
@@ -46,37 +63,47 @@ def _points(gb: GBuffer, index) -> RecordPoints:
     return RecordPoints(sub.p, sub.n, sub.ng, sub.footprint)
 
 
-def place_parallel(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer,
-                   compute: Callable, splat_new: Callable, start_cell: float,
-                   max_new: int, max_passes: int, timer=None) -> PlacementResult:
-    """Passes of (pick well-separated uncovered samples, compute, splat).
+def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float,
+                   max_passes: int, timer=None) -> list:
+    """Passes of (pick well-separated uncovered samples, compute, splat), for
+    every kind of record in each pass; one :class:`PlacementResult` per kind.
 
-    ``compute(points, pass_index) -> (RecordSet, rays)`` builds records and
-    ``splat_new(records)`` accumulates them into ``buffer``.  ``start_cell`` is
-    the first pass's minimum spacing in pixels (the largest splat radius).
-    ``timer(name)``, a context manager, times the picking as stage ``'pick'``.
+    ``start_cell`` is the first pass's minimum spacing in pixels (the
+    largest splat radius).  ``timer(name)``, a context manager, times the
+    picking as stage ``'pick'``.
     """
     timer = timer or (lambda name: contextlib.nullcontext())
-    new, rays, passes, cell = [], 0, 0, float(start_cell)
-    made = 0
+    state = [{'new': [], 'rays': 0, 'made': 0, 'left': 0, 'done': False} for _ in kinds]
+    passes, cell = 0, float(start_cell)
     while True:
+        work = []
         with timer('pick'):
-            uncovered = buffer.uncovered(gb.valid)
-            left = int(dr.count(uncovered)[0])
-            if left == 0 or passes >= max_passes or made >= max_new:
-                break
-            candidates = dr.compress(uncovered)   # later passes touch few samples
-            chosen = _pick(candidates, grid, max(1, int(cell)), passes)
-            if dr.width(chosen) > max_new - made:
-                chosen = dr.gather(mi.UInt32, chosen, dr.arange(mi.UInt32, max_new - made))
-        records, r = compute(_points(gb, chosen), passes)
-        splat_new(records)
-        new.append(records)
-        made += len(records)
-        rays += r
+            for kind, st in zip(kinds, state):
+                if st['done']:
+                    continue
+                uncovered = kind.buffer.uncovered(kind.valid)
+                st['left'] = int(dr.count(uncovered)[0])
+                if st['left'] == 0 or passes >= max_passes or st['made'] >= kind.max_new:
+                    st['done'] = True
+                    continue
+                candidates = dr.compress(uncovered)   # later passes touch few samples
+                chosen = _pick(candidates, grid, max(1, int(cell)), passes)
+                if dr.width(chosen) > kind.max_new - st['made']:
+                    chosen = dr.gather(mi.UInt32, chosen,
+                                       dr.arange(mi.UInt32, kind.max_new - st['made']))
+                work.append((kind, st, chosen))
+        if not work:
+            break
+        for kind, st, chosen in work:
+            records, r = kind.compute(_points(gb, chosen), passes)
+            kind.splat_new(records)
+            st['new'].append(records)
+            st['made'] += len(records)
+            st['rays'] += r
         passes += 1
         cell = max(1.0, cell * SHRINK)
-    return PlacementResult(RecordSet.concat(new), passes, left, rays)
+    return [PlacementResult(kind.concat(st['new']), passes, st['left'], st['rays'])
+            for kind, st in zip(kinds, state)]
 
 
 def _pick(candidates, grid: SampleGrid, c: int, pass_index: int):
@@ -115,25 +142,28 @@ def _pick(candidates, grid: SampleGrid, c: int, pass_index: int):
     return dr.gather(mi.UInt32, candidates, dr.compress(keep))
 
 
-def place_sequential(gb: GBuffer, grid: SampleGrid, buffer: SplatBuffer,
-                     compute: Callable, splat_new: Callable, max_new: int) -> PlacementResult:
-    """The paper's Step 3: scan the samples in order; at each uncovered valid
-    one compute a record and splat it at once.  One kernel launch per record:
-    for tests on small images only."""
+def place_sequential(gb: GBuffer, grid: SampleGrid, kinds: list) -> list:
+    """The paper's Step 3: scan the samples in order; at each sample that a
+    kind must cover and no record of that kind covers yet, compute a record
+    and splat it at once.  One kernel launch per record: for tests on small
+    images only."""
     if grid.count > SEQUENTIAL_MAX_SAMPLES:
         raise ValueError(f'place_sequential: {grid.count} samples; the sequential '
                          f'reference is limited to {SEQUENTIAL_MAX_SAMPLES}')
-    new, rays, cursor = [], 0, 0
-    todo_mask = np.array(buffer.uncovered(gb.valid), dtype=bool)
-    while len(new) < max_new:
-        todo = np.flatnonzero(todo_mask[cursor:])
-        if todo.size == 0:
-            break
-        cursor += int(todo[0])
-        records, r = compute(_points(gb, dr.opaque(mi.UInt32, cursor, 1)), len(new))
-        splat_new(records)
-        new.append(records)
-        rays += r
-        todo_mask = np.array(buffer.uncovered(gb.valid), dtype=bool)
-    left = int(np.count_nonzero(todo_mask))
-    return PlacementResult(RecordSet.concat(new), len(new), left, rays)
+    results = []
+    for kind in kinds:
+        new, rays, cursor = [], 0, 0
+        todo_mask = np.array(kind.buffer.uncovered(kind.valid), dtype=bool)
+        while len(new) < kind.max_new:
+            todo = np.flatnonzero(todo_mask[cursor:])
+            if todo.size == 0:
+                break
+            cursor += int(todo[0])
+            records, r = kind.compute(_points(gb, dr.opaque(mi.UInt32, cursor, 1)), len(new))
+            kind.splat_new(records)
+            new.append(records)
+            rays += r
+            todo_mask = np.array(kind.buffer.uncovered(kind.valid), dtype=bool)
+        results.append(PlacementResult(kind.concat(new), len(new),
+                                       int(np.count_nonzero(todo_mask)), rays))
+    return results

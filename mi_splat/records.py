@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 
@@ -96,3 +97,95 @@ class RecordCache:
     def from_numpy(cls, arrays: dict) -> 'RecordCache':
         """Build a cache from arrays shaped as :meth:`to_numpy` returns them."""
         return cls(RecordSet.from_arrays(arrays))
+
+
+class RadianceRecordSet:
+    """Radiance records (Krivanek et al. 2005) at glossy surfaces.
+
+    Per record: position ``p``, normal ``n`` (its local frame is
+    ``mi.Frame3f(n)``), harmonic-mean distance ``R``, and for each of the
+    ``order^2`` HSH coefficients of the incoming radiance (RGB) its value and
+    its translational gradient along the frame's two tangent axes (record-
+    local, like the Ward-Heckbert gradient it generalises).  Coefficients are
+    flat Float arrays indexed ``(record * order^2 + i) * 3 + channel``:
+    ``L``, ``grad_s``, ``grad_t``.
+    """
+
+    FIELDS = ('p', 'n', 'R', 'L', 'grad_s', 'grad_t')
+
+    def __init__(self, order, p, n, R, L, grad_s, grad_t):
+        self.order = int(order)
+        self.p, self.n, self.R, self.L, self.grad_s, self.grad_t = p, n, R, L, grad_s, grad_t
+
+    def __len__(self):
+        return dr.width(self.R)
+
+    def eval(self):
+        dr.eval(self.p, self.n, self.R, self.L, self.grad_s, self.grad_t)
+        return self
+
+    def to_numpy(self) -> dict:
+        K, n2 = len(self), self.order * self.order
+        return {'order': np.array(self.order),
+                'p': np.array(self.p).T.copy(), 'n': np.array(self.n).T.copy(),
+                'R': np.array(self.R),
+                'L': np.array(self.L).reshape(K, n2, 3),
+                'grad_s': np.array(self.grad_s).reshape(K, n2, 3),
+                'grad_t': np.array(self.grad_t).reshape(K, n2, 3)}
+
+    @classmethod
+    def from_numpy(cls, a: dict) -> 'RadianceRecordSet':
+        f = lambda v: np.ascontiguousarray(np.asarray(v, np.float32))  # noqa: E731
+        return cls(int(a['order']), mi.Point3f(f(a['p']).T), mi.Vector3f(f(a['n']).T),
+                   mi.Float(f(a['R'])), mi.Float(f(a['L']).ravel()),
+                   mi.Float(f(a['grad_s']).ravel()), mi.Float(f(a['grad_t']).ravel()))
+
+    @classmethod
+    def concat(cls, parts):
+        parts = [p for p in parts if p is not None and len(p) > 0]
+        if not parts:
+            return None
+        if len(parts) == 1:
+            return parts[0]
+        arrays = [p.to_numpy() for p in parts]
+        if len({int(a['order']) for a in arrays}) != 1:
+            raise ValueError('RadianceRecordSet.concat: records of different HSH orders')
+        out = {k: np.concatenate([a[k] for a in arrays]) for k in cls.FIELDS}
+        out['order'] = arrays[0]['order']
+        return cls.from_numpy(out)
+
+
+class RadianceCache:
+    """The radiance records of one scene (``records`` is a
+    :class:`RadianceRecordSet` or ``None``)."""
+
+    def __init__(self, records: RadianceRecordSet | None = None):
+        self.records = records if records is not None and len(records) > 0 else None
+
+    def __len__(self) -> int:
+        return 0 if self.records is None else len(self.records)
+
+    def __repr__(self) -> str:
+        order = self.records.order if self.records is not None else 0
+        return f'RadianceCache[{len(self)} records, order {order}]'
+
+    @property
+    def order(self) -> int:
+        return 0 if self.records is None else self.records.order
+
+    def append(self, new: RadianceRecordSet | None):
+        if new is None or len(new) == 0:
+            return
+        self.records = RadianceRecordSet.concat([self.records, new]).eval()
+
+    def clear(self):
+        self.records = None
+
+    def to_numpy(self) -> dict:
+        if self.records is None:
+            return {'order': np.array(0), 'p': np.zeros((0, 3), np.float32),
+                    'n': np.zeros((0, 3), np.float32), 'R': np.zeros(0, np.float32),
+                    'L': np.zeros((0, 0, 3), np.float32),
+                    'grad_s': np.zeros((0, 0, 3), np.float32),
+                    'grad_t': np.zeros((0, 0, 3), np.float32)}
+        return self.records.to_numpy()

@@ -3,18 +3,20 @@
   Glossy Cornell box (the paper's Fig. 8c): the Cornell box of cornell_box.xml
   with its walls subdivided (10 x 10 quads each, 1,026 triangles in all, as the
   paper's scene has about 1K; meshes written by tools/make_cornell_glossy.py)
-  and a glossy back wall. Tests view-dependent indirect light: until radiance
-  caching with hemispherical harmonics lands, the back wall's diffuse base is
-  cached and its glossy coat receives direct light only.
+  and a Phong-20 back wall (needs `import mi_splat`, which registers `phong`).
+  Tests view-dependent indirect light: radiance records with hemispherical
+  harmonics on the back wall, irradiance records everywhere else.
 -->
 <scene version="3.0.0">
     <default name="res" value="512"/>
     <default name="spp" value="4"/>
     <default name="accuracy" value="0.15"/>
+    <default name="radiance_accuracy" value="0.2"/>
     <default name="emitter_samples" value="4"/>
 
     <integrator type="radiance_cache_splat">
         <float name="accuracy" value="$accuracy"/>
+        <float name="radiance_accuracy" value="$radiance_accuracy"/>
         <integer name="emitter_samples" value="$emitter_samples"/>
     </integrator>
 
@@ -40,13 +42,13 @@
     <bsdf type="diffuse" id="white">
         <rgb name="reflectance" value="0.885809, 0.698859, 0.666422"/>
     </bsdf>
-    <!-- The paper's back wall is Phong-20; until glossy caching lands, a rough
-         plastic coat over the white diffuse base: its diffuse part is cached,
-         its glossy part gets direct light only. -->
-    <bsdf type="roughplastic" id="glossy">
-        <string name="distribution" value="beckmann"/>
-        <float name="alpha" value="0.2"/>
-        <rgb name="diffuse_reflectance" value="0.885809, 0.698859, 0.666422"/>
+    <!-- The paper's back wall: Phong, exponent 20 (the phong plugin of mi_splat).
+         Its diffuse part gets irradiance records, its glossy lobe radiance
+         records (HSH order chosen by hsh_order='auto'). -->
+    <bsdf type="phong" id="glossy">
+        <float name="exponent" value="20"/>
+        <rgb name="diffuse_reflectance" value="0.44, 0.35, 0.33"/>
+        <rgb name="specular_reflectance" value="0.5, 0.5, 0.5"/>
     </bsdf>
     <bsdf type="diffuse" id="red">
         <rgb name="reflectance" value="0.570068, 0.0430135, 0.0443706"/>

@@ -10,7 +10,7 @@ direct-light noise at 16 spp x 8 emitter samples.
 import numpy as np
 import pytest
 
-from conftest import DATA, cornell, relmse, splat_integrator
+from conftest import DATA, SCENES, cornell, relmse, splat_integrator
 
 import mitsuba as mi
 
@@ -48,3 +48,51 @@ def test_indirect_is_the_cached_part(reference):
     integ = splat_integrator(max_depth=2, emitter_samples=8)
     img = np.array(mi.render(cornell(128), integrator=integ, spp=16, seed=0))
     assert relmse(img, reference) > 20 * BOUND
+
+
+# ----------------------------------------------------------------------------
+#        Glossy Cornell box (Phong-20 back wall): radiance caching
+# ----------------------------------------------------------------------------
+# Reference: tests/data/cornell_glossy_128_path3_16384spp.npy.  Measured
+# (llvm_ad_rgb, seed 0, 16 spp x 8 emitter samples, 512 rays per record,
+# auto order 7): relMSE 1.02e-3 in all at radiance_accuracy 0.2; on the
+# glossy wall 0.99e-3, 0.68e-3, 0.63e-3 at radiance_accuracy 0.4, 0.2, 0.1,
+# and 5.2e-3 with its glossy indirect light left out.
+
+GLOSSY_BOUND = 1.5e-3
+
+
+@pytest.fixture(scope='module')
+def glossy_errors():
+    reference = np.load(DATA / 'cornell_glossy_128_path3_16384spp.npy')
+    scene = mi.load_file(str(SCENES / 'cornell_glossy.xml'), res=128)
+    out = {}
+    for ra in (0.4, 0.2, 0.1):
+        integ = splat_integrator(accuracy=0.15, radiance_accuracy=ra, emitter_samples=8,
+                                 hemisphere_samples=512)
+        layers = integ.render_layers(scene, spp=16, seed=0)
+        for name in ('rgb', 'direct', 'indirect', 'glossy', 'irradiance'):
+            assert np.all(np.isfinite(layers[name])) and layers[name].min() >= 0, name
+        wall = layers['glossy'].sum(-1) > 0
+        img = layers['rgb']
+        out[ra] = {'all': relmse(img, reference), 'wall': relmse(img[wall], reference[wall]),
+                   'records': integ.stats['radiance_records']}
+        if ra == 0.2:
+            without = img - layers['glossy']
+            out['no_glossy'] = relmse(without[wall], reference[wall])
+    return out
+
+
+def test_glossy_cornell_within_bound(glossy_errors):
+    assert glossy_errors[0.2]['all'] < GLOSSY_BOUND, glossy_errors
+
+
+def test_glossy_error_falls_as_radiance_accuracy_tightens(glossy_errors):
+    e = glossy_errors
+    assert e[0.1]['wall'] < e[0.4]['wall'], e
+    assert e[0.1]['records'] > e[0.2]['records'] > e[0.4]['records'], e
+
+
+def test_glossy_indirect_is_the_radiance_cache(glossy_errors):
+    """Leaving the radiance records' light out multiplies the wall's error."""
+    assert glossy_errors['no_glossy'] > 4 * glossy_errors[0.2]['wall'], glossy_errors

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from conftest import cornell, splat_integrator
-from mi_splat.hemisphere import RecordPoints, RecordSettings, Stratification, compute_records
+from mi_splat.hemisphere import (RecordPoints, RecordSettings, Stratification, compute_records,
+                                 compute_radiance_records)
 
 T = mi.ScalarTransform4f
 
@@ -67,6 +68,30 @@ def test_gradients_match_finite_differences(wall_scene):
         assert np.linalg.norm(f[0]) > 0.1           # a real gradient to compare
         rel = np.linalg.norm(g - f, axis=1) / np.linalg.norm(f, axis=1)
         assert np.all(rel < 0.06), (g, f)
+
+
+def test_radiance_gradients_match_finite_differences(wall_scene):
+    """The translational gradients of the HSH coefficients (Ward-Heckbert's
+    wall terms weighted by H_i) against central differences of the
+    coefficients themselves, common random numbers (same seed = same jitter
+    pattern), along the record's tangent axes."""
+    p0, n0, h = np.array([0.2, 0.0, 0.3]), np.array([0.0, 1.0, 0.0]), 0.03
+    f = mi.Frame3f(mi.Vector3f(*map(float, n0)))
+    axes = [np.array(f.s).ravel(), np.array(f.t).ravel()]
+
+    def coeffs(p, seed):
+        pts = RecordPoints(mi.Point3f(*map(float, p)), mi.Vector3f(*map(float, n0)),
+                           mi.Vector3f(0, 1, 0), mi.Float(1.0))
+        return compute_radiance_records(wall_scene, pts, SETTINGS, 3, 1.0, seed)[0].to_numpy()
+    analytic, fd = [], []
+    for seed in range(8):
+        base = coeffs(p0, seed)
+        analytic.append(np.stack([base['grad_s'][0], base['grad_t'][0]]))   # (2, 9, 3)
+        fd.append(np.stack([(coeffs(p0 + h * a, seed)['L'][0] - coeffs(p0 - h * a, seed)['L'][0])
+                            / (2 * h) for a in axes]))
+    g, d = np.mean(analytic, 0)[:, :4], np.mean(fd, 0)[:, :4]   # bands 0 and 1
+    assert np.linalg.norm(d) > 0.1                    # a real gradient to compare
+    assert np.linalg.norm(g - d) < 0.1 * np.linalg.norm(d), (g[..., 0], d[..., 0])
 
 
 def test_gradient_limit():

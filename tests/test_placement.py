@@ -40,11 +40,11 @@ def test_every_valid_sample_covered():
     gb = gbuffer.build(scene, sensor, sampler, grid)
     settings = hemisphere.RecordSettings(hemisphere.Stratification.of(32), a, 2.0, 64.0)
     buffer = splat.SplatBuffer(grid.count, a)
-    result = placement.place_parallel(
-        gb, grid, buffer,
+    kind = placement.RecordKind(
+        buffer, gb.valid,
         compute=lambda pts, i: hemisphere.compute_records(scene, pts, settings, seed=i),
-        splat_new=lambda r: splat.splat(r, gb, sensor, grid, buffer),
-        start_cell=64, max_new=10**6, max_passes=64)
+        splat_new=lambda r: splat.splat(r, gb, sensor, grid, buffer), max_new=10**6)
+    result, = placement.place_parallel(gb, grid, [kind], start_cell=64, max_passes=64)
     assert result.uncovered == 0 and result.passes < 20
     fresh = splat.SplatBuffer(grid.count, a)
     splat.splat(result.records, gb, sensor, grid, fresh)

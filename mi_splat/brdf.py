@@ -1,0 +1,211 @@
+"""Glossy materials of a scene: which BSDFs get radiance records, at which
+HSH order, and their cosine-weighted BRDF projected onto HSH.
+
+For Eq. (9) the glossy lobe ``f(w_o, w) cos(theta)`` of each BSDF is
+projected onto the HSH basis for every outgoing (view) direction ``w_o``.
+An isotropic BSDF with constant parameters depends on ``w_o`` only through
+``theta_o`` once ``w_o`` is turned to azimuth 0, where the lobe is even in
+``phi``: only the cosine-type coefficients (m >= 0) are non-zero.  They are
+tabulated over ``cos(theta_o)`` (``BINS`` nodes from 0 to 1, linear
+interpolation), and
+the azimuth of ``w_o`` enters at splat time as a z-rotation.  The table is
+computed numerically through the BSDF's own ``eval`` with only its glossy
+lobes enabled, so any Mitsuba BSDF with a glossy lobe works.
+
+Order selection (``hsh_order='auto'``): by Parseval, an order-n projection
+keeps the fraction ``sum c^2 / int rho^2`` of the lobe's energy; the order
+is the smallest whose fraction, averaged over ``cos(theta_o)``, reaches
+``CAPTURE`` (0.95).  A BSDF for which ``max_order`` does not reach it (a
+near-mirror), an anisotropic one, one whose glossy parameters are textured,
+or a purely specular (delta) one, is *traced*: its reflection of indirect
+light is sampled by ray tracing per pixel instead of interpolated, so
+nothing silently blurs a mirror.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import hsh
+from .gbuffer import NONE
+
+BINS = 64           # cos(theta_o) bins of a BRDF table
+CAPTURE = 0.95      # fraction of a lobe's energy an 'auto' order must keep
+QUAD_THETA = 96     # quadrature over incident directions when tabulating
+QUAD_PHI = 192
+
+GLOSSY = mi.BSDFFlags.GlossyReflection
+DELTA = mi.BSDFFlags.DeltaReflection
+
+
+def bsdf_id(bsdf) -> int:
+    """Registry id of a BSDF, as ``dr.reinterpret_array(UInt32, si.bsdf())``
+    gives it per sample."""
+    return int(dr.reinterpret_array(mi.UInt32, mi.BSDFPtr(bsdf))[0])
+
+
+def lobe_table(bsdf, order: int, bins: int = BINS, n_theta: int = QUAD_THETA,
+               n_phi: int = QUAD_PHI):
+    """Cosine-type HSH coefficients of the glossy lobe for ``bins`` view
+    directions: array (bins, nq, 3), nq = order (order + 1) / 2 in the order
+    of :func:`cos_index`, and the lobe's energy ``int rho^2`` per bin (bins, 3)."""
+    # cos(theta_o) nodes from grazing to normal incidence: at mu = 1 the lobe
+    # is symmetric about the normal and its m > 0 terms vanish, so the
+    # ill-defined azimuth of a view along the normal does not matter
+    mu = np.maximum(np.arange(bins) / (bins - 1), 1e-4)
+    d, w = hsh.quadrature(n_theta, n_phi)
+    nd = d.shape[0]
+    wi = np.stack([np.sqrt(1 - mu * mu), np.zeros_like(mu), mu], -1)   # view direction
+    si = dr.zeros(mi.SurfaceInteraction3f, bins * nd)
+    si.wi = mi.Vector3f(np.repeat(wi, nd, axis=0).T.astype(np.float32))
+    si.uv = mi.Point2f(0.5)
+    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
+    si.n = mi.Vector3f(0, 0, 1)
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, GLOSSY)
+    wo = mi.Vector3f(np.tile(d, (bins, 1)).T.astype(np.float32))
+    f = np.array(mi.Color3f(bsdf.eval(ctx, si, wo))).T.reshape(bins, nd, 3).astype(np.float64)
+    B = hsh.basis_np(order, d)                               # (nd, n^2)
+    ls, ms = lm_cos(order)
+    Bc = B[:, [hsh.index(l, m) for l, m in zip(ls, ms)]]
+    coeffs = np.einsum('nq,bnc->bqc', Bc * w[:, None], f)
+    energy = np.einsum('n,bnc->bc', w, f * f)
+    return coeffs, energy
+
+
+def lm_cos(order: int):
+    """(l, m) of the cosine-type coefficients (m >= 0), in table order."""
+    ls, ms = [], []
+    for l in range(order):
+        for m in range(l + 1):
+            ls.append(l)
+            ms.append(m)
+    return np.array(ls), np.array(ms)
+
+
+def cos_index(l: int, m: int) -> int:
+    return l * (l + 1) // 2 + m
+
+
+def captured(coeffs, energy, order: int) -> float:
+    """Fraction of the lobe's energy kept at ``order`` (mean over bins and channels)."""
+    keep = coeffs[:, :order * (order + 1) // 2]     # bands l < order come first
+    # The sine-type coefficients vanish, the m > 0 cosine ones count once each
+    e = np.sum(keep * keep, axis=1)
+    ok = energy > 0
+    return float(np.mean(e[ok] / energy[ok])) if np.any(ok) else 1.0
+
+
+@dataclass
+class Material:
+    name: str
+    id: int                 # BSDF registry id
+    mode: str               # 'cached' or 'traced'
+    order: int = 0          # HSH order used ('cached')
+    captured: float = 0.0   # lobe energy fraction kept at that order
+    reason: str = ''        # why it is traced
+    table: np.ndarray | None = field(default=None, repr=False)   # (BINS, nq, 3)
+
+
+def _textured_glossy(bsdf) -> bool:
+    params = mi.traverse(bsdf)
+    keys = [k for k in params.keys() if k.endswith('.data')]
+    return any(not (k.startswith('diffuse_reflectance') or k.startswith('reflectance')
+                    or k.startswith('base_color')) for k in keys)
+
+
+def classify(bsdf, hsh_order, max_order: int) -> Material:
+    """Decide how the glossy lobe of ``bsdf`` is handled (see the module docstring)."""
+    flags = bsdf.flags()
+    name = bsdf.id() or type(bsdf).__name__
+    mid = bsdf_id(bsdf)
+    if not mi.has_flag(flags, GLOSSY):
+        return Material(name, mid, 'traced', reason='specular (delta) reflection')
+    if mi.has_flag(flags, mi.BSDFFlags.Anisotropic):
+        return Material(name, mid, 'traced', reason='anisotropic')
+    if _textured_glossy(bsdf):
+        return Material(name, mid, 'traced', reason='textured glossy parameters')
+    top = max_order if hsh_order == 'auto' else int(hsh_order)
+    coeffs, energy = lobe_table(bsdf, top)
+    if hsh_order != 'auto':
+        return Material(name, mid, 'cached', top, captured(coeffs, energy, top), table=coeffs)
+    for n in range(1, top + 1):
+        frac = captured(coeffs, energy, n)
+        if frac >= CAPTURE:
+            nq = n * (n + 1) // 2
+            return Material(name, mid, 'cached', n, frac, table=coeffs[:, :nq].copy())
+    return Material(name, mid, 'traced', top, captured(coeffs, energy, top),
+                    reason=f'order {top} keeps {captured(coeffs, energy, top):.0%} of the '
+                           f'lobe (< {CAPTURE:.0%})')
+
+
+class GlossyMaterials:
+    """The glossy BSDFs of a scene and the Dr.Jit tables the kernels read.
+
+    ``lut[bsdf registry id]`` is the material index (``NONE`` for BSDFs with
+    no cached glossy lobe); ``traced_lut[id]`` is true for traced ones;
+    ``tables`` holds every cached material's table, padded to ``order``
+    (the largest order, that of the radiance records), flattened as
+    ``((material * BINS + bin) * nq + q) * 3 + channel``; ``orders`` the order
+    of each material."""
+
+    def __init__(self, materials: list):
+        self.materials = materials
+        self.cached = [m for m in materials if m.mode == 'cached']
+        self.traced = [m for m in materials if m.mode == 'traced']
+        self.order = max([m.order for m in self.cached], default=0)
+        ids = [m.id for m in materials]
+        size = max(ids, default=0) + 1
+        lut = np.full(size, NONE, np.uint32)
+        traced = np.zeros(size, bool)
+        for i, m in enumerate(self.cached):
+            lut[m.id] = i
+        for m in self.traced:
+            traced[m.id] = True
+        self.lut = mi.UInt32(lut)
+        self.traced_lut = mi.Bool(traced)
+        self.lut_size = size
+        if self.cached:
+            nq = self.order * (self.order + 1) // 2
+            t = np.zeros((len(self.cached), BINS, nq, 3), np.float32)
+            for i, m in enumerate(self.cached):
+                t[i, :, :m.table.shape[1]] = m.table
+            self.tables = mi.Float(t.ravel())
+            self.orders = mi.UInt32(np.array([m.order for m in self.cached], np.uint32))
+        else:
+            self.tables, self.orders = mi.Float(0.0), mi.UInt32(0)
+
+    @staticmethod
+    def of(scene: mi.Scene, hsh_order, max_order: int) -> 'GlossyMaterials':
+        seen, materials = set(), []
+        for shape in scene.shapes():
+            bsdf = shape.bsdf()
+            if bsdf is None:
+                continue
+            flags = bsdf.flags()
+            if not (mi.has_flag(flags, GLOSSY) or mi.has_flag(flags, DELTA)):
+                continue
+            if mi.has_flag(flags, mi.BSDFFlags.Transmission):
+                continue    # glossy/specular transmission: direct light only, as before
+            key = bsdf_id(bsdf)
+            if key in seen:
+                continue
+            seen.add(key)
+            materials.append(classify(bsdf, hsh_order, max_order))
+        return GlossyMaterials(materials)
+
+    def lookup(self, bsdf_ptr, active):
+        """Per sample: material index (``NONE`` if none) and whether traced."""
+        ids = dr.reinterpret_array(mi.UInt32, bsdf_ptr)
+        ok = active & (ids < self.lut_size)
+        mat = dr.gather(mi.UInt32, self.lut, ids, ok)
+        traced = dr.gather(mi.Bool, self.traced_lut, ids, ok)
+        return dr.select(ok, mat, NONE), ok & traced
+
+    def summary(self) -> list:
+        return [{'bsdf': m.name, 'mode': m.mode, 'order': m.order,
+                 'captured': round(m.captured, 4), **({'reason': m.reason} if m.reason else {})}
+                for m in self.materials]

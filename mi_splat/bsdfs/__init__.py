@@ -1,0 +1,1 @@
+"""BSDF plugins registered by ``import mi_splat``."""

@@ -1,0 +1,270 @@
+"""Splatting of radiance records (paper, Section 4.2, Eq. 9).
+
+A radiance record k contributes at a G-buffer sample p of a glossy surface
+where its weight passes Eq. (3) (the same weight, Eq. 2, with the radiance
+accuracy).  Its contribution is the outgoing glossy radiance::
+
+    L_o(p, w_o) = sum_{l < n} sum_m c_l^m(w_o) lambda'_l^m(p)          (9)
+
+``lambda'`` is the record's incoming radiance, extrapolated to p with its
+translational gradients and rotated from the record's frame to the frame
+at p; ``c(w_o)`` is the cosine-weighted glossy BRDF at p projected onto HSH
+(:mod:`mi_splat.brdf`, tabulated over ``cos(theta_o)``; the azimuth of w_o
+is a z-rotation).  The rotation is split as in :func:`mi_splat.hsh.rotate`:
+
+* *flat pairs* (the normals agree to ``FLAT_EPS``; every pair on a planar
+  glossy surface): no tilt, and the two z-rotations fold into expressing
+  ``w_o`` in the record's frame, so Eq. (9) is one loop over the n (n + 1) / 2
+  cosine-type BRDF coefficients;
+* *tilted pairs*: z-rotation of the record to the tilt axis, the Galerkin
+  tilt matrix (:class:`mi_splat.hsh.TiltTable`, interpolated in beta, block
+  diagonal), and ``w_o`` in the tilted frame.
+
+The (record, sample) pairs are enumerated over each record's projected box
+(as :mod:`mi_splat.splat` does), tested, compressed, and evaluated one lane
+per pair; ``w L_o`` (never negative) and ``w`` are scatter-added into a
+:class:`mi_splat.splat.SplatBuffer`.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import brdf, hsh
+from .gbuffer import GBuffer, SampleGrid
+from .records import RadianceRecordSet
+from .splat import SplatBuffer, contributes, project_boxes, record_weight
+
+FLAT_EPS = 1e-6            # 1 - n . n_k below which a pair is not tilted
+MAX_CANDIDATES = 1 << 24   # (record, sample) candidates per launch
+TILT_CHUNK = 1 << 17       # tilted pairs per launch (scratch: pairs x n^2 colours)
+
+
+@lru_cache(maxsize=None)
+def _tilt_table(order: int):
+    """The tilt table of ``order`` as a flat Dr.Jit array, with the block
+    structure (per block-order row: first column, column count) and the
+    permutation from block order to index order."""
+    t = hsh.TiltTable(order)
+    n2 = hsh.count(order)
+    lo = np.where(np.arange(n2) < t.n_cos, 0, t.n_cos).astype(np.uint32)
+    width = np.where(np.arange(n2) < t.n_cos, t.n_cos, n2 - t.n_cos).astype(np.uint32)
+    return (t, mi.Float(t.table.astype(np.float32).ravel()), mi.UInt32(lo),
+            mi.UInt32(width), mi.UInt32(t.perm.astype(np.uint32)))
+
+
+def splat_radiance(records: RadianceRecordSet | None, gb: GBuffer, sensor: mi.Sensor,
+                   grid: SampleGrid, buffer: SplatBuffer, materials) -> dict:
+    """Accumulate ``records`` into ``buffer`` (in place).  Returns the work
+    done: candidate (record, sample) pairs, and the flat and tilted pairs
+    that passed Eq. (3)."""
+    work = {'candidates': 0, 'flat': 0, 'tilted': 0}
+    if records is None or len(records) == 0 or not materials.cached:
+        return work
+    K = len(records)
+    x0, y0, x1, y1, nonempty = project_boxes(records, sensor, grid, buffer.accuracy)
+    bw = dr.select(nonempty, x1 - x0 + 1, 0)
+    area = mi.UInt32(bw * dr.select(nonempty, y1 - y0 + 1, 0)) * grid.spp
+    offsets = dr.prefix_sum(area)
+    dr.eval(x0, y0, bw, area, offsets)
+    total = int(offsets[K - 1]) + int(area[K - 1])
+    work['candidates'] = total
+    for start in range(0, total, MAX_CANDIDATES):
+        n = min(MAX_CANDIDATES, total - start)
+        rec, sample, w, tilted = _pairs(records, gb, grid, buffer.accuracy, offsets,
+                                        (x0, y0, bw), start, n)
+        dr.eval(rec, sample, w, tilted)
+        flat = dr.compress(~tilted)
+        tilt = dr.compress(tilted)
+        work['flat'] += dr.width(flat)
+        work['tilted'] += dr.width(tilt)
+        if dr.width(flat) > 0:
+            r, s, ww = [dr.gather(type(v), v, flat) for v in (rec, sample, w)]
+            _accumulate(buffer, s, ww, _eval_flat(records, gb, materials, r, s))
+        for t0 in range(0, dr.width(tilt), TILT_CHUNK):
+            part = dr.gather(mi.UInt32, tilt, dr.arange(mi.UInt32, min(TILT_CHUNK,
+                             dr.width(tilt) - t0)) + dr.opaque(mi.UInt32, t0))
+            r, s, ww = [dr.gather(type(v), v, part) for v in (rec, sample, w)]
+            _accumulate(buffer, s, ww, _eval_tilted(records, gb, materials, r, s))
+    buffer.eval()
+    return work
+
+
+def _accumulate(buffer, sample, w, Lo):
+    w = buffer.accumulated(w)
+    for c in range(3):
+        dr.scatter_reduce(dr.ReduceOp.Add, buffer.E[c], w * Lo[c], sample)
+    dr.scatter_reduce(dr.ReduceOp.Add, buffer.w, w, sample)
+    buffer.eval()
+
+
+def _pairs(records, gb, grid, accuracy, offsets, box, start, n):
+    """Candidate pairs ``start .. start + n``: the owner record (binary search
+    over the box offsets), the sample, and the Eq. (2)/(3) test; returns the
+    passing pairs' record, sample, weight and whether they are tilted."""
+    K = len(records)
+    spp = grid.spp
+    x0, y0, bw = box
+    q = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
+    rec = mi.UInt32(dr.binary_search(0, K, lambda i: dr.gather(mi.UInt32, offsets, i) <= q) - 1)
+    local = q - dr.gather(mi.UInt32, offsets, rec)
+    pixel = local // spp if spp > 1 else local
+    s_in = local - pixel * spp
+    width = mi.UInt32(dr.maximum(dr.gather(mi.Int32, bw, rec), 1))   # (>= 1 in padding lanes)
+    row = pixel // width
+    px = mi.UInt32(dr.gather(mi.Int32, x0, rec)) + (pixel - row * width)
+    py = mi.UInt32(dr.gather(mi.Int32, y0, rec)) + row
+    sample = (py * grid.width + px) * spp + s_in
+    active = dr.gather(mi.UInt32, gb.mat, sample) != brdf.NONE
+    p = dr.gather(mi.Point3f, gb.p, sample, active)
+    nrm = dr.gather(mi.Vector3f, gb.n, sample, active)
+    pk = dr.gather(mi.Point3f, records.p, rec, active)
+    nk = dr.gather(mi.Vector3f, records.n, rec, active)
+    Rk = dr.gather(mi.Float, records.R, rec, active)
+    w = record_weight(p, nrm, pk, nk, Rk)                          # Eq. (2)
+    active &= contributes(w, p, nrm, pk, nk, Rk, accuracy)         # Eq. (3)
+    tilted = dr.dot(nrm, nk) < 1.0 - FLAT_EPS
+    keep = dr.compress(active)
+    return (dr.gather(mi.UInt32, rec, keep), dr.gather(mi.UInt32, sample, keep),
+            dr.gather(mi.Float, w, keep), dr.gather(mi.Bool, tilted, keep))
+
+
+def _lookup_bin(cos_o):
+    """Bin and interpolation weight of ``cos(theta_o)`` in a BRDF table."""
+    t = dr.clip(cos_o * (brdf.BINS - 1), 0.0, brdf.BINS - 1.0)
+    b0 = dr.minimum(mi.UInt32(t), brdf.BINS - 2)
+    return b0, t - mi.Float(b0)
+
+
+def _brdf_coeff(materials, mat, b0, f, q, active):
+    """Cosine-type BRDF coefficient q of material ``mat`` (RGB), interpolated."""
+    nq = materials.order * (materials.order + 1) // 2
+    base = (mat * brdf.BINS + b0) * nq + q
+    c0 = dr.gather(mi.Color3f, materials.tables, base, active)
+    c1 = dr.gather(mi.Color3f, materials.tables, base + nq, active)
+    return c0 + (c1 - c0) * f
+
+
+def _extrapolated(records, k, i, ds, dt, active):
+    """Coefficient i of record k, moved by (ds, dt) along its tangent axes."""
+    idx = k * hsh.count(records.order) + i
+    lam = dr.gather(mi.Color3f, records.L, idx, active)
+    gs = dr.gather(mi.Color3f, records.grad_s, idx, active)
+    gt = dr.gather(mi.Color3f, records.grad_t, idx, active)
+    return lam + gs * ds + gt * dt
+
+
+def _pair_setup(records, gb, materials, k, s):
+    frame = mi.Frame3f(dr.gather(mi.Vector3f, records.n, k))
+    pk = dr.gather(mi.Point3f, records.p, k)
+    p = dr.gather(mi.Point3f, gb.p, s)
+    wo = -dr.gather(mi.Vector3f, gb.d, s)
+    dp = frame.to_local(p - pk)
+    mat = dr.gather(mi.UInt32, gb.mat, s)
+    order = dr.gather(mi.UInt32, materials.orders, mat)
+    return frame, dp, wo, mat, order
+
+
+@dr.syntax
+def _eval_flat(records, gb, materials, k, s):
+    """Eq. (9) for pairs whose normals agree: w_o in the record's frame, one
+    term per cosine-type BRDF coefficient, each meeting the record's (l, m)
+    and (l, -m) coefficients rotated by the azimuth of w_o."""
+    frame, dp, wo, mat, order = _pair_setup(records, gb, materials, k, s)
+    wl = frame.to_local(wo)
+    ok = wl.z > 0
+    b0, f = _lookup_bin(wl.z)
+    phi = dr.atan2(wl.y, wl.x)
+    nq = order * (order + 1) // 2
+    Lo = mi.Color3f(0.0)
+    q, l, m = mi.UInt32(0), mi.UInt32(0), mi.UInt32(0)
+    while ok & (q < nq):
+        c = _brdf_coeff(materials, mat, b0, f, q, ok)
+        centre = l * l + l
+        lam_p = _extrapolated(records, k, centre + m, dp.x, dp.y, ok)
+        lam_m = _extrapolated(records, k, centre - m, dp.x, dp.y, ok & (m > 0))
+        sn, cs = dr.sincos(mi.Float(m) * phi)
+        Lo += c * dr.select(m > 0, cs * lam_p + sn * lam_m, lam_p)
+        q += 1
+        m += 1
+        new_band = m > l
+        l = dr.select(new_band, l + 1, l)
+        m = dr.select(new_band, 0, m)
+    return dr.maximum(Lo, 0.0)
+
+
+@dr.syntax
+def _eval_tilted(records, gb, materials, k, s):
+    """Eq. (9) for tilted pairs: the record's coefficients, extrapolated and
+    turned about its normal to the tilt axis (scratch buffer), then the
+    tilt matrix row by row, each row dotted with the BRDF coefficient of
+    the pixel's frame."""
+    order_r = records.order
+    n2 = hsh.count(order_r)
+    table, T, blk_lo, blk_w, perm = _tilt_table(order_r)
+    P = dr.width(k)
+    frame, dp, wo, mat, order = _pair_setup(records, gb, materials, k, s)
+    n = dr.gather(mi.Vector3f, gb.n, s)
+    nl = frame.to_local(n)
+    beta = dr.atan2(dr.sqrt(dr.square(nl.x) + dr.square(nl.y)), nl.z)
+    psi = dr.atan2(nl.y, nl.x)
+    # w_o in the tilted frame: turn by -psi about z, then by -beta about y
+    wl = frame.to_local(wo)
+    sp, cp = dr.sincos(psi)
+    wx = cp * wl.x + sp * wl.y
+    wy = -sp * wl.x + cp * wl.y
+    sb, cb = dr.sincos(beta)
+    w2 = mi.Vector3f(cb * wx - sb * wl.z, wy, sb * wx + cb * wl.z)
+    ok = w2.z > 0
+    b0, f = _lookup_bin(w2.z)
+    phi_o = dr.atan2(w2.y, w2.x)
+    tb = dr.clip(beta / table.beta_max, 0.0, 1.0) * (table.steps - 1)
+    t0 = dr.minimum(mi.UInt32(tb), table.steps - 2)
+    tf = tb - mi.Float(t0)
+
+    # lambda' = rotate_z(lambda(p), psi), stored per pair
+    scratch = dr.zeros(mi.Float, P * n2 * 3)
+    lane = dr.arange(mi.UInt32, P)
+    i, l = mi.UInt32(0), mi.Int32(0)
+    while ok & (i < n2):
+        m = mi.Int32(i) - l * l - l
+        am = mi.UInt32(dr.abs(m))
+        centre = mi.UInt32(l * l + l)
+        a = _extrapolated(records, k, centre + am, dp.x, dp.y, ok)
+        b = _extrapolated(records, k, centre - am, dp.x, dp.y, ok & (am > 0))
+        sn, cs = dr.sincos(mi.Float(am) * psi)
+        v = dr.select(m > 0, a * cs + b * sn, dr.select(m < 0, b * cs - a * sn, a))
+        dr.scatter(scratch, v, lane * n2 + i, ok)
+        i += 1
+        l = dr.select(mi.Int32(i) >= (l + 1) * (l + 1), l + 1, l)
+    dr.eval(scratch)
+
+    # Lo = sum_r c''_{perm r} sum_c T[r, c] lambda'_{perm c}
+    Lo = mi.Color3f(0.0)
+    r = mi.UInt32(0)
+    while ok & (r < n2):
+        i_r = dr.gather(mi.UInt32, perm, r)
+        l_r = mi.UInt32(dr.floor(dr.sqrt(mi.Float(i_r))))
+        m_r = mi.Int32(i_r) - mi.Int32(l_r * l_r + l_r)
+        am = mi.UInt32(dr.abs(m_r))
+        live = ok & (l_r < order)
+        c = _brdf_coeff(materials, mat, b0, f, l_r * (l_r + 1) // 2 + am, live)
+        sn, cs = dr.sincos(mi.Float(am) * phi_o)
+        c *= dr.select(m_r > 0, cs, dr.select(m_r < 0, sn, 1.0))
+        acc = mi.Color3f(0.0)
+        col = dr.gather(mi.UInt32, blk_lo, r)
+        end = col + dr.gather(mi.UInt32, blk_w, r)
+        while live & (col < end):
+            base = (t0 * n2 + r) * n2 + col
+            tv = dr.lerp(dr.gather(mi.Float, T, base, live),
+                         dr.gather(mi.Float, T, base + n2 * n2, live), tf)
+            j = dr.gather(mi.UInt32, perm, col)
+            acc += tv * dr.gather(mi.Color3f, scratch, lane * n2 + j, live)
+            col += 1
+        Lo += c * acc
+        r += 1
+    return dr.maximum(Lo, 0.0)
