@@ -7,6 +7,7 @@
 #   ./run.sh bench [ARGS]   run benchmarks/cornell_box.py
 #   ./run.sh bench-table1   the paper's Table 1 (Sibenik, Sponza) re-measured
 #   ./run.sh bench-glossy   the glossy Cornell box with the paper's radiance-caching settings
+#   ./run.sh bench-walkthrough  a progressive Sponza walkthrough (frames per second)
 #   ./run.sh setup          only install: libLLVM >= 16, .venv, the package
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
@@ -53,5 +54,6 @@ case "$cmd" in
     bench) setup; exec .venv/bin/python benchmarks/cornell_box.py "$@" ;;
     bench-table1) setup; exec .venv/bin/python benchmarks/table1.py "$@" ;;
     bench-glossy) setup; exec .venv/bin/python benchmarks/cornell_glossy.py "$@" ;;
-    *)     sed -n '2,11p' "$0"; exit 2 ;;
+    bench-walkthrough) setup; exec .venv/bin/python benchmarks/walkthrough.py "$@" ;;
+    *)     sed -n '2,12p' "$0"; exit 2 ;;
 esac

@@ -24,8 +24,29 @@ def _parser():
     r.add_argument('--hemisphere-samples', type=int, help='rays per record')
     r.add_argument('--emitter-samples', type=int, help='direct-light samples per pixel sample')
     r.add_argument('--max-depth', type=int, help='path depth (3: first bounce)')
+    r.add_argument('--radiance-accuracy', type=float, help='accuracy of radiance records')
+    r.add_argument('--hsh-order', help="HSH order of radiance records: 'auto' or a number")
     r.add_argument('--seed', type=int, default=0)
     r.add_argument('--records', help='also save the record cache (.npz)')
+
+    w = sub.add_parser('walkthrough', help='render a camera path progressively (Section 6.2)')
+    w.add_argument('scene', help='Mitsuba XML scene file')
+    w.add_argument('--path', required=True, help='camera path (JSON: fps, fov, poses)')
+    w.add_argument('-o', '--output', required=True,
+                   help='video (.mp4 through ffmpeg; .gif, or .gif where ffmpeg is missing)')
+    w.add_argument('--csv', help='per-frame CSV (default: beside the video)')
+    w.add_argument('--res', type=int, help='resolution, for scenes with a "res" parameter')
+    w.add_argument('--spp', type=int, default=1)
+    w.add_argument('--fps', type=float, help='frames per second of the path (default: its own)')
+    w.add_argument('--max-new-records', type=int, default=100,
+                   help='records added per frame at most (default 100, as in the paper)')
+    w.add_argument('--accuracy', type=float)
+    w.add_argument('--hemisphere-samples', type=int)
+    w.add_argument('--emitter-samples', type=int)
+    w.add_argument('--reference-spp', type=int, default=256,
+                   help='spp of the path renders the flicker is compared with (0: skip)')
+    w.add_argument('--reference-res', type=int, default=64,
+                   help='resolution at which flicker is measured (divides the image size)')
 
     ref = sub.add_parser('reference', help='render (or find) a cached converged path reference')
     ref.add_argument('scene')
@@ -60,7 +81,8 @@ def main(argv=None) -> int:
         print(f'error: cannot set variant {args.variant!r}: {e}', file=sys.stderr)
         return 2
     import mi_splat  # noqa: F401  (registers the plugin)
-    return {'render': _render, 'reference': _reference, 'sweep': _sweep}[args.command](args)
+    return {'render': _render, 'reference': _reference, 'sweep': _sweep,
+            'walkthrough': _walkthrough}[args.command](args)
 
 
 def _reference(args) -> int:
@@ -97,23 +119,33 @@ def _sweep(args) -> int:
     return 0
 
 
-def _render(args) -> int:
+def _scene_and_integrator(args, **overrides):
+    """The scene (at ``--res``) and its radiance_cache_splat integrator with
+    the command line's overrides."""
     import mitsuba as mi
 
     from .integrator import RadianceCacheSplatIntegrator
-    from .io import write_exr, write_png
 
     params = {} if args.res is None else {'res': args.res}
     scene = mi.load_file(args.scene, **params)
     integrator = scene.integrator()
-    overrides = {k: v for k, v in {
-        'accuracy': args.accuracy, 'hemisphere_samples': args.hemisphere_samples,
-        'emitter_samples': args.emitter_samples, 'max_depth': args.max_depth}.items()
-        if v is not None}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if overrides.get('hsh_order', 'auto') != 'auto':
+        overrides['hsh_order'] = int(overrides['hsh_order'])
     if not isinstance(integrator, RadianceCacheSplatIntegrator) or overrides:
         base = integrator.parameters() if isinstance(integrator, RadianceCacheSplatIntegrator) \
             else {}
         integrator = mi.load_dict({'type': 'radiance_cache_splat', **base, **overrides})
+    return scene, integrator
+
+
+def _render(args) -> int:
+    from .io import write_exr, write_png
+
+    scene, integrator = _scene_and_integrator(
+        args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
+        emitter_samples=args.emitter_samples, max_depth=args.max_depth,
+        radiance_accuracy=args.radiance_accuracy, hsh_order=args.hsh_order)
 
     layers = integrator.render_layers(scene, seed=args.seed, spp=args.spp or 0)
     out = pathlib.Path(args.output)
@@ -128,4 +160,62 @@ def _render(args) -> int:
           f'{stats["samples"]} samples, accuracy {integrator.accuracy}')
     print(json.dumps(stats, indent=2, default=float))
     print(f'wrote {out} and {png}')
+    return 0
+
+
+def _walkthrough(args) -> int:
+    import csv
+
+    from .io import to_srgb8, write_video
+    from .walkthrough import (CameraPath, Walkthrough, downsample, flicker, path_indirect,
+                              set_pose, small_sensor)
+
+    path = CameraPath.load(args.path)
+    scene, integrator = _scene_and_integrator(
+        args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
+        emitter_samples=args.emitter_samples)
+    walk = Walkthrough(scene, path, integrator, max_new_records=args.max_new_records,
+                       spp=args.spp)
+    times = path.times(args.fps)
+    frames, rows, indirect = [], [], []
+    for i, frame in enumerate(walk.run(times, progress=True)):
+        frames.append(to_srgb8(frame.rgb))
+        indirect.append(frame.indirect)
+        st = frame.stats
+        rows.append({'frame': i, 'time': st['time'], 'seconds': st['seconds'],
+                     'new_records': st['new_records'], 'records': st['records'],
+                     'covered': st['covered'],
+                     **{f'{k}_s': v for k, v in st['stage_seconds'].items()}})
+    video = write_video(args.output, frames, args.fps or path.fps)
+    csv_path = pathlib.Path(args.csv) if args.csv else video.with_suffix('.csv')
+    with open(csv_path, 'w', newline='') as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+    # Temporal stability: frame-to-frame change of the indirect light
+    size = args.reference_res
+    h, w = indirect[0].shape[:2]
+    if w % size or h % (w // size):
+        size = w          # not a divisor: measure at full resolution
+    ours = flicker([downsample(f, size) for f in indirect])
+    report = {'frames': len(rows), 'flicker_splat': ours}
+    if args.reference_spp > 0:
+        from .progress import progress
+        sensor = small_sensor(scene.sensors()[0], size)
+        ref = []
+        for t in progress(times, desc='path reference', total=len(times)):
+            set_pose(sensor, path, t)
+            ref.append(path_indirect(scene, sensor, args.reference_spp))
+        report['flicker_path'] = flicker(ref)
+        report['flicker_ratio'] = ours / max(report['flicker_path'], 1e-30)
+    seconds = [r['seconds'] for r in rows[1:]] or [rows[0]['seconds']]
+    filling = [r['seconds'] for r in rows[1:] if r['new_records'] > 0]
+    full = [r['seconds'] for r in rows[1:] if r['new_records'] == 0]
+    report.update({'median_frame_s': float(sorted(seconds)[len(seconds) // 2]),
+                   'fps_filling': len(filling) / sum(filling) if filling else None,
+                   'fps_full': len(full) / sum(full) if full else None,
+                   'records': rows[-1]['records'], 'covered_last': rows[-1]['covered']})
+    print(json.dumps(report, indent=2))
+    print(f'wrote {video} and {csv_path}')
     return 0

@@ -63,6 +63,13 @@ def reflected_direct(scene: mi.Scene, sampler: mi.Sampler, si: mi.SurfaceInterac
     return result
 
 
+def only_delta_emitters(scene: mi.Scene) -> bool:
+    """Whether every emitter is a point or directional light (a BSDF sample
+    then never reaches one, and emitter sampling alone is exact)."""
+    delta = mi.EmitterFlags.DeltaPosition | mi.EmitterFlags.DeltaDirection
+    return all(mi.has_flag(e.flags(), delta) for e in scene.emitters())
+
+
 def direct_image(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vector3f,
                  emitter_samples: int, bsdf_samples: int) -> mi.Spectrum:
     """Direct light reflected towards the camera along the G-buffer's rays.

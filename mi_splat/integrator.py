@@ -103,8 +103,31 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
          ``'sequential'``: the paper's pixel-by-pixel scan, one record at a
          time (a reference for small images only). (Default: ``'parallel'``)
 
-    First-bounce diffuse global illumination by irradiance caching without a
-    spatial data structure. Each render follows Algorithm 2 of the paper:
+     * - radiance_accuracy
+       - |float|
+       - The accuracy of radiance records (glossy surfaces), in (0, 1]; the
+         paper uses 0.25 and 0.2. (Default: 0.2)
+
+     * - hsh_order
+       - |int| or |string|
+       - HSH order of radiance records and BRDF projections. ``'auto'``:
+         per glossy BSDF, the smallest order that keeps 95% of its lobe's
+         energy (up to ``max_hsh_order``; sharper lobes are traced); a
+         number forces that order on every glossy BSDF. (Default: ``'auto'``)
+
+     * - max_hsh_order
+       - |int|
+       - Highest order ``'auto'`` may choose (the paper uses up to 10).
+         (Default: 10)
+
+     * - trace_samples
+       - |int|
+       - BSDF samples per pixel sample for glossy lobes too sharp for the
+         cache, and for specular (delta) reflection: their indirect light is
+         traced rather than interpolated. (Default: 1)
+
+    First-bounce global illumination by irradiance and radiance caching
+    without a spatial data structure. Each render follows Algorithm 2 of the paper:
 
     1. a G-buffer of every image sample by ray casting;
     2. the records already in the cache are splatted (Algorithm 1) onto a
@@ -116,9 +139,19 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
        reflectance, and combined with direct light (emitter and BSDF
        sampling with MIS) and visible emission.
 
-    Records persist across renders of the same scene (``integrator.cache``);
-    ``integrator.stats`` describes the last render. Glossy and specular lobes
-    receive direct light only.
+    Glossy surfaces (paper, Section 4.2): a BSDF with a glossy lobe gets
+    radiance records (incoming radiance in hemispherical harmonics, with
+    translational gradients) in a second splat buffer, placed in the same
+    passes; Eq. (9) rotates them to each pixel's frame and dots them with
+    the BSDF's tabulated HSH projection. A BSDF with both lobes (``phong``,
+    ``roughplastic``) gets both kinds of record, each for its part. Lobes
+    too sharp for ``max_hsh_order``, anisotropic or textured glossy lobes,
+    and specular reflection are traced per pixel instead. A diffuse-only
+    scene does no harmonics work (``stats['harmonics']``).
+
+    Records persist across renders of the same scene (``integrator.cache``,
+    ``integrator.radiance_cache``); ``integrator.stats`` describes the last
+    render. Glossy and specular transmission receive direct light only.
 
     .. tabs::
 
@@ -213,19 +246,29 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             film.put_block(block)
             return film.develop()
 
-    def render_layers(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0) -> dict:
+    LAYERS = ('rgb', 'direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
+
+    def render_layers(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
+                      names=LAYERS, max_new_records: int | None = None) -> dict:
         """Render and return NumPy (H, W, C) images, each developed with the
         film's reconstruction filter: ``rgb``, ``direct`` (visible emission
-        plus direct light), ``indirect`` (the cached diffuse bounce),
-        ``irradiance`` (normalised splat buffer), ``weight`` (sum of record
-        weights) and ``records`` (record centres projected to pixels, counted)."""
+        plus direct light), ``indirect`` (the cached bounce: diffuse and
+        glossy), ``glossy`` (its glossy part: radiance records and traced
+        lobes), ``irradiance`` (normalised irradiance splat buffer),
+        ``weight`` (sum of record weights) and ``records`` (record centres
+        projected to pixels, counted).  ``names`` selects layers;
+        ``max_new_records`` bounds the records this render may add (see
+        :meth:`render_frame`)."""
+        unknown = set(names) - set(self.LAYERS)
+        if unknown:
+            raise ValueError(f'radiance_cache_splat: unknown layers {sorted(unknown)}')
         sensor = _sensor(scene, sensor)
         with dr.suspend_grad():
-            gb, grid, layers = self._render_samples(scene, sensor, seed, spp)
+            gb, grid, layers = self._render_samples(scene, sensor, seed, spp, max_new_records)
             film = sensor.film()
-            names = ['rgb', 'direct', 'indirect', 'glossy', 'irradiance', 'weight']
+            image_names = [n for n in names if n != 'records']
             channels = []
-            for name in names:
+            for name in image_names:
                 v = layers[name]
                 channels += [v.x, v.y, v.z] if dr.depth_v(v) > 1 else [v]
             block = mi.ImageBlock(film.crop_size(), film.crop_offset(), len(channels) + 1,
@@ -234,16 +277,31 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             raw = np.array(block.tensor())
         raw = raw[..., :-1] / np.maximum(raw[..., -1:], 1e-20)
         out, c = {}, 0
-        for name in names:
+        for name in image_names:
             width = 1 if name == 'weight' else 3
             out[name] = raw[..., c:c + width]
             c += width
-        out['records'] = self._record_count_image(sensor)
+        if 'records' in names:
+            out['records'] = self._record_count_image(sensor)
         return out
 
-    def _render_samples(self, scene, sensor, seed, spp):
+    def render_frame(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
+                     max_new_records: int = 100) -> dict:
+        """One progressive frame (paper, Section 6.2): Algorithm 2 with at most
+        ``max_new_records`` new records (irradiance and radiance together),
+        reusing the cache.  Samples no record covers yet take the
+        hole-filling estimate of :meth:`mi_splat.splat.SplatBuffer.filled`
+        (the mean of covered samples nearby), so a frame never has holes and
+        converges to the full-cache image as records arrive.  Returns the
+        ``rgb`` and ``indirect`` layers as NumPy arrays; ``stats['covered']``
+        is the fraction of samples records cover."""
+        return self.render_layers(scene, sensor, seed, spp, names=('rgb', 'indirect'),
+                                  max_new_records=max_new_records)
+
+    def _render_samples(self, scene, sensor, seed, spp, budget=None):
         """Algorithm 2 over every sample of the film; returns the G-buffer, the
-        sample grid and per-sample layers (``rgb``, ``direct``, ...)."""
+        sample grid and per-sample layers (``rgb``, ``direct``, ...).
+        ``budget`` bounds the new records (progressive frames)."""
         timer = _StageTimer()
         with timer('tables'):
             self._bind_scene(scene)
@@ -290,7 +348,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 kinds.append(placement.RecordKind(
                     r_buffer, gb.mat != gbuffer.NONE, compute_radiance, splat_radiance,
                     max(0, self.max_records - cached_r), RadianceRecordSet.concat))
-            placed = self._place(gb, grid, kinds, timer)              # Steps 3 and 4
+            placed = self._place(gb, grid, kinds, timer, budget)      # Steps 3 and 4
             self.cache.append(placed[0].records)
             if glossy:
                 self.radiance_cache.append(placed[1].records)
@@ -303,16 +361,18 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         with timer('traced'):
             Lt, traced_rays = self._traced(scene, sampler, gb)
         with timer('compose'):
-            layers = _compose(gb, buffer, r_buffer, Ld, Lt)          # normalise, combine
+            layers = _compose(gb, grid, buffer, r_buffer, Ld, Lt)    # normalise, combine
 
         direct_rays = self.emitter_samples + self.bsdf_samples if self.max_depth != 1 else 0
         uncovered = placed_i.uncovered + placed_r.uncovered
+        served = sum(int(dr.count(k.valid)[0]) for k in kinds)
         self.stats = {
             'records': len(self.cache), 'new_records': len(self.cache) - cached,
             'radiance_records': len(self.radiance_cache),
             'new_radiance_records': len(self.radiance_cache) - cached_r,
             'passes': max(placed_i.passes, placed_r.passes), 'uncovered': uncovered,
             'converged': uncovered == 0,
+            'covered': 1.0 - uncovered / served if served else 1.0,
             'rays': grid.count * (1 + direct_rays) + placed_i.rays + placed_r.rays + traced_rays,
             'hemisphere_samples': self.strat.count, 'samples': grid.count,
             'splat_pairs': work['pairs'],
@@ -326,18 +386,19 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         }
         return gb, grid, layers
 
-    def _place(self, gb, grid, kinds, timer):
+    def _place(self, gb, grid, kinds, timer, budget=None):
         if self.placement == 'parallel':
             placed = placement.place_parallel(gb, grid, kinds, start_cell=self.max_radius,
-                                              max_passes=self.max_passes, timer=timer)
+                                              max_passes=self.max_passes, timer=timer,
+                                              budget=budget)
         else:
             placed = placement.place_sequential(gb, grid, kinds)
         left = sum(p.uncovered for p in placed)
-        if left > 0:
+        if left > 0 and budget is None:
             mi.Log(mi.LogLevel.Warn,
                    f'radiance_cache_splat: {left} samples left without a record '
                    f'(max_records={self.max_records}, max_passes={self.max_passes}); '
-                   'their indirect light is zero')
+                   'their indirect light is estimated from covered samples nearby')
         return placed
 
     def _traced(self, scene, sampler, gb):
@@ -358,8 +419,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _direct(self, scene, sampler, gb):
         if self.max_depth == 1:
             return mi.Color3f(0.0)
+        bsdf_samples = self.bsdf_samples
+        if self.emitter_samples > 0 and direct.only_delta_emitters(scene):
+            bsdf_samples = 0    # BSDF samples cannot hit point or directional lights
         Ld = mi.Color3f(direct.direct_image(scene, sampler, gb.o, gb.d, self.emitter_samples,
-                                            self.bsdf_samples))
+                                            bsdf_samples))
         dr.eval(Ld)
         return Ld
 
@@ -469,15 +533,16 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 #                                   Helpers
 # =============================================================================
 
-def _compose(gb, buffer, r_buffer, Ld, Lt) -> dict:
+def _compose(gb, grid, buffer, r_buffer, Ld, Lt) -> dict:
     """Normalise the splat buffers (Eq. 1), turn irradiance into outgoing
     diffuse radiance (Eq. 6: rho / pi E), add the glossy radiance of the
     radiance records (already outgoing, Eq. 9) or of traced reflection, the
     direct light and visible emission; per-sample layers, weighted by the
     sensor's sampling weight."""
-    E = buffer.normalized()
+    E = buffer.filled(gb.valid, grid)
     diffuse = dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0)
-    glossy = dr.select(gb.mat != gbuffer.NONE, r_buffer.normalized(), 0.0) + Lt
+    has_lobe = gb.mat != gbuffer.NONE
+    glossy = dr.select(has_lobe, r_buffer.filled(has_lobe, grid), 0.0) + Lt
     indirect = diffuse + glossy
     direct_part = gb.Le + Ld
     layers = {'rgb': (direct_part + indirect) * gb.weight, 'direct': direct_part * gb.weight,

@@ -6,7 +6,7 @@ import pathlib
 
 import numpy as np
 
-LAYER_ORDER = ('rgb', 'direct', 'indirect', 'irradiance', 'weight', 'records')
+LAYER_ORDER = ('rgb', 'direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
 
 
 def write_exr(path, layers: dict):
@@ -41,12 +41,44 @@ def read_exr(path) -> dict:
         return {name: np.array(ch.pixels) for name, ch in f.channels().items()}
 
 
-def write_png(path, rgb):
-    """Tonemap linear RGB (clamp, sRGB curve) and write an 8-bit PNG."""
+def _srgb8_bitmap(rgb):
     import mitsuba as mi
 
     img = np.clip(np.nan_to_num(np.asarray(rgb, dtype=np.float32)), 0, None)
-    bmp = mi.Bitmap(img, pixel_format=mi.Bitmap.PixelFormat.RGB)
-    bmp = bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
+    bmp = mi.Bitmap(np.ascontiguousarray(img), pixel_format=mi.Bitmap.PixelFormat.RGB)
+    return bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
+
+
+def to_srgb8(rgb) -> np.ndarray:
+    """Tonemap linear RGB (clamp, sRGB curve) to an (H, W, 3) uint8 array."""
+    return np.array(_srgb8_bitmap(rgb))
+
+
+def write_png(path, rgb):
+    """Tonemap linear RGB (clamp, sRGB curve) and write an 8-bit PNG."""
     pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
-    bmp.write(str(path))
+    _srgb8_bitmap(rgb).write(str(path))
+
+
+def write_video(path, frames, fps: float) -> pathlib.Path:
+    """Write uint8 (H, W, 3) frames as a video through imageio's ffmpeg plugin
+    (``imageio-ffmpeg``); where ffmpeg is unavailable, as an animated GIF
+    beside ``path``.  Returns the file written."""
+    import imageio.v2 as imageio
+
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() != '.gif':
+        try:
+            import imageio_ffmpeg  # noqa: F401
+            # macro_block_size=1: any frame size (no rescaling to multiples of 16)
+            with imageio.get_writer(str(path), fps=fps, codec='libx264', quality=8,
+                                    macro_block_size=1, pixelformat='yuv420p'
+                                    if all(s % 2 == 0 for s in frames[0].shape[:2]) else None) as w:
+                for f in frames:
+                    w.append_data(f)
+            return path
+        except (ImportError, RuntimeError, OSError):
+            path = path.with_suffix('.gif')
+    imageio.mimsave(str(path), list(frames), duration=1000.0 / fps, loop=0)
+    return path

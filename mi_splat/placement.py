@@ -64,17 +64,21 @@ def _points(gb: GBuffer, index) -> RecordPoints:
 
 
 def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float,
-                   max_passes: int, timer=None) -> list:
+                   max_passes: int, timer=None, budget: int | None = None) -> list:
     """Passes of (pick well-separated uncovered samples, compute, splat), for
     every kind of record in each pass; one :class:`PlacementResult` per kind.
 
     ``start_cell`` is the first pass's minimum spacing in pixels (the
-    largest splat radius).  ``timer(name)``, a context manager, times the
-    picking as stage ``'pick'``.
+    largest splat radius).  ``budget`` bounds the new records of all kinds
+    together (a progressive frame); when a pass's picks exceed what is left,
+    a pseudo-random subset of them is kept, so a frame's records spread over
+    the image rather than filling it from the top.  ``timer(name)``, a
+    context manager, times the picking as stage ``'pick'``.
     """
     timer = timer or (lambda name: contextlib.nullcontext())
     state = [{'new': [], 'rays': 0, 'made': 0, 'left': 0, 'done': False} for _ in kinds]
     passes, cell = 0, float(start_cell)
+    spent = 0
     while True:
         work = []
         with timer('pick'):
@@ -83,14 +87,17 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
                     continue
                 uncovered = kind.buffer.uncovered(kind.valid)
                 st['left'] = int(dr.count(uncovered)[0])
-                if st['left'] == 0 or passes >= max_passes or st['made'] >= kind.max_new:
+                allowed = kind.max_new - st['made']
+                if budget is not None:
+                    allowed = min(allowed, budget - spent)
+                if st['left'] == 0 or passes >= max_passes or allowed <= 0:
                     st['done'] = True
                     continue
                 candidates = dr.compress(uncovered)   # later passes touch few samples
                 chosen = _pick(candidates, grid, max(1, int(cell)), passes)
-                if dr.width(chosen) > kind.max_new - st['made']:
-                    chosen = dr.gather(mi.UInt32, chosen,
-                                       dr.arange(mi.UInt32, kind.max_new - st['made']))
+                if dr.width(chosen) > allowed:
+                    chosen = _subset(chosen, allowed, passes)
+                spent += dr.width(chosen)
                 work.append((kind, st, chosen))
         if not work:
             break
@@ -104,6 +111,15 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
         cell = max(1.0, cell * SHRINK)
     return [PlacementResult(kind.concat(st['new']), passes, st['left'], st['rays'])
             for kind, st in zip(kinds, state)]
+
+
+def _subset(chosen, n: int, pass_index: int):
+    """``n`` of the ``chosen`` samples, pseudo-randomly (by a hash priority),
+    in sample order.  (Few entries: done on the host.)"""
+    idx = np.array(chosen, dtype=np.uint64)
+    prio = (idx * PRIORITY_MUL + pass_index * 0x9E3779B9 + 12345) % (1 << 32)
+    keep = np.sort(np.argsort(prio, kind='stable')[:n])
+    return mi.UInt32(idx[keep].astype(np.uint32))
 
 
 def _pick(candidates, grid: SampleGrid, c: int, pass_index: int):

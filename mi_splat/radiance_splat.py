@@ -37,7 +37,7 @@ import numpy as np
 from . import brdf, hsh
 from .gbuffer import GBuffer, SampleGrid
 from .records import RadianceRecordSet
-from .splat import SplatBuffer, contributes, project_boxes, record_weight
+from .splat import SplatBuffer, contributes, find_owner, project_boxes, record_weight
 
 FLAT_EPS = 1e-6            # 1 - n . n_k below which a pair is not tilted
 MAX_CANDIDATES = 1 << 24   # (record, sample) candidates per launch
@@ -110,7 +110,7 @@ def _pairs(records, gb, grid, accuracy, offsets, box, start, n):
     spp = grid.spp
     x0, y0, bw = box
     q = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
-    rec = mi.UInt32(dr.binary_search(0, K, lambda i: dr.gather(mi.UInt32, offsets, i) <= q) - 1)
+    rec = find_owner(offsets, K, q)
     local = q - dr.gather(mi.UInt32, offsets, rec)
     pixel = local // spp if spp > 1 else local
     s_in = local - pixel * spp

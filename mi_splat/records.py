@@ -27,7 +27,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from .soa import SoA
+from .soa import SoA, from_numpy, to_numpy
 
 
 class RecordSet(SoA):
@@ -127,7 +127,7 @@ class RadianceRecordSet:
     def to_numpy(self) -> dict:
         K, n2 = len(self), self.order * self.order
         return {'order': np.array(self.order),
-                'p': np.array(self.p).T.copy(), 'n': np.array(self.n).T.copy(),
+                'p': to_numpy(self.p).T.copy(), 'n': to_numpy(self.n).T.copy(),
                 'R': np.array(self.R),
                 'L': np.array(self.L).reshape(K, n2, 3),
                 'grad_s': np.array(self.grad_s).reshape(K, n2, 3),
@@ -136,7 +136,8 @@ class RadianceRecordSet:
     @classmethod
     def from_numpy(cls, a: dict) -> 'RadianceRecordSet':
         f = lambda v: np.ascontiguousarray(np.asarray(v, np.float32))  # noqa: E731
-        return cls(int(a['order']), mi.Point3f(f(a['p']).T), mi.Vector3f(f(a['n']).T),
+        return cls(int(a['order']), from_numpy(mi.Point3f, f(a['p']).T),
+                   from_numpy(mi.Vector3f, f(a['n']).T),
                    mi.Float(f(a['R'])), mi.Float(f(a['L']).ravel()),
                    mi.Float(f(a['grad_s']).ravel()), mi.Float(f(a['grad_t']).ravel()))
 

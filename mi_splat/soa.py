@@ -60,11 +60,10 @@ class SoA:
             return None
         if len(parts) == 1:
             return parts[0]
-        if len(parts) == 2:
-            return cls(**{name: _concat([getattr(p, name) for p in parts])
-                          for name in cls.FIELDS})
-        # Many parts: join on the host.  A Dr.Jit concatenation of n arrays is
-        # one kernel with n inputs, compiled anew for every n.
+        # Join on the host.  A Dr.Jit concatenation bakes the parts' sizes
+        # into its kernel (and a concatenation of n arrays is one kernel with
+        # n inputs): a cache growing by a few records per frame would compile
+        # new kernels every frame.  Records are few; the copy costs little.
         types = {name: type(v) for name, v in parts[0].items()}
         arrays = [p.to_numpy() for p in parts]
         return cls.from_numpy(types, {name: np.concatenate([a[name] for a in arrays])
@@ -75,7 +74,7 @@ class SoA:
         ``(K, 3)`` for vectors and colours, ``(K, 3, 3)`` for matrices."""
         out = {}
         for name, v in self.items():
-            a = np.array(v)
+            a = to_numpy(v)
             if a.ndim == 2:  # (3, K) -> (K, 3)
                 a = a.T
             elif a.ndim == 3:  # (3, 3, K) -> (K, 3, 3)
@@ -93,15 +92,27 @@ class SoA:
                 a = a.T
             elif a.ndim == 3:
                 a = np.moveaxis(a, 0, -1)
-            values[name] = types[name](np.ascontiguousarray(a))
+            values[name] = from_numpy(types[name], a)
         return cls(**values)
 
 
-def _concat(arrays):
-    """Concatenate Dr.Jit arrays along the entry axis, component-wise for
-    nested (vector, colour, matrix) types."""
-    first = arrays[0]
-    if dr.depth_v(first) == 1:
-        return dr.concat(arrays)
-    t = type(first)
-    return t(*[_concat([a[i] for a in arrays]) for i in range(len(first))])
+def to_numpy(v) -> np.ndarray:
+    """A Dr.Jit array as NumPy, component by component for nested types
+    (vector (3, K), matrix (3, 3, K)).  Each flat component is a plain copy;
+    converting a nested array at once runs a kernel that interleaves the
+    components with its length as a literal, compiled anew for every size."""
+    if dr.depth_v(v) <= 1:
+        return np.array(v)
+    return np.stack([to_numpy(v[i]) for i in range(len(v))])
+
+
+def from_numpy(kind, a: np.ndarray):
+    """The inverse of :func:`to_numpy` for Dr.Jit type ``kind``, component by
+    component (building a nested array from one NumPy array at once slices it
+    with literal offsets, again a kernel per size)."""
+    if dr.depth_v(kind) <= 1:
+        return kind(np.ascontiguousarray(a))
+    out = dr.zeros(kind, a.shape[-1])
+    for i in range(a.shape[0]):
+        out[i] = from_numpy(type(out[i]), a[i])
+    return out

@@ -25,6 +25,7 @@ TILE = 16                 # tile edge in pixels
 W_MAX = 1e4               # weight cap: Eq. (2) is infinite at p = p_k, n = n_k
 BEHIND_TOLERANCE = 0.05   # fraction of a R_k a record may lie in front of p
 MAX_LANES = 1 << 30       # lanes of one splatting kernel launch
+FILL_TILES = (16, 64)     # tile sizes (pixels) of the hole-filling estimate
 
 
 class SplatBuffer:
@@ -62,6 +63,36 @@ class SplatBuffer:
         inv = dr.select(self.w > 0, dr.rcp(self.w), 0.0)
         return mi.Color3f(self.E[0] * inv, self.E[1] * inv, self.E[2] * inv)
 
+    def filled(self, valid, grid: SampleGrid) -> mi.Color3f:
+        """Eq. (1) where records cover a sample; elsewhere (a progressive
+        frame whose record budget ran out, or a bound on records or passes)
+        a hole-filling estimate: the mean of the covered samples in the
+        sample's 16 x 16 pixel tile, else in its 64 x 64 tile, else in the
+        whole image (zero only when no sample is covered at all)."""
+        value = self.normalized()
+        covered = valid & (self.w >= self.coverage)
+        hole = valid & ~covered
+        if int(dr.count(hole)[0]) == 0:
+            return value
+        x, y = grid.pixel_of(dr.arange(mi.UInt32, grid.count))
+        result, need = mi.Color3f(value), mi.Bool(hole)
+        for size in FILL_TILES + (None,):
+            if size is None:
+                cell, cells = mi.UInt32(0) * x, 1
+            else:
+                ntx = (grid.width + size - 1) // size
+                cell = (y // size) * ntx + x // size
+                cells = ntx * ((grid.height + size - 1) // size)
+            sums = dr.zeros(mi.Color3f, cells)
+            count = dr.zeros(mi.Float, cells)
+            dr.scatter_reduce(dr.ReduceOp.Add, sums, value, cell, covered)
+            dr.scatter_reduce(dr.ReduceOp.Add, count, 1.0, cell, covered)
+            n = dr.gather(mi.Float, count, cell)
+            ok = need & (n > 0)
+            result = dr.select(ok, dr.gather(mi.Color3f, sums, cell) / dr.maximum(n, 1.0), result)
+            need &= ~ok
+        return result
+
 
 # ----------------------------------------------------------------------------
 #                      Bounding boxes of the spheres I_k
@@ -84,31 +115,56 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
     """Inclusive pixel box (x0, y0, x1, y1) on ``grid`` of each record's sphere
     of influence, and whether it is non-empty.
 
-    The eight corners of the sphere's bounding cube are projected with the
-    sensor's own projection (``Sensor.sample_direction``); their hull is a
-    conservative box.  A sphere reaching behind the camera plane gets the
-    whole grid.  Sensors with an aperture get the whole grid too: a point's
-    image is not a single position there.
+    The sphere's bounding cube, clipped to the part in front of the camera's
+    near plane, is projected with the sensor's own projection
+    (``Sensor.sample_direction``): its front corners, and the points where
+    its edges cross the near plane.  Their hull is a conservative box; a
+    cube wholly behind the camera gives none (a walkthrough leaves many
+    records behind it).  Sensors with an aperture get the whole grid: a
+    point's image is not a single position there.
     """
     r = accuracy * records.R
     gw, gh = grid.width, grid.height
     shift = mi.ScalarVector2f(grid.crop_offset) - mi.ScalarVector2f(grid.origin)
     lo = mi.Vector2f(dr.inf)
     hi = mi.Vector2f(-dr.inf)
-    behind = mi.Bool(sensor.needs_aperture_sample())
-    for corner in range(8):  # the cube's corners
-        sign = mi.ScalarVector3f([1.0 if corner & (1 << a) else -1.0 for a in range(3)])
-        uv, in_front = project(sensor, records.p + r * sign)
-        behind |= ~in_front
+    to_camera = sensor.world_transform().inverse()
+    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
+    plane = max(near, 1e-6) * 1.001          # just in front of the near plane
+    corners = [records.p + r * mi.ScalarVector3f([1.0 if c & (1 << a) else -1.0
+                                                  for a in range(3)]) for c in range(8)]
+    depth = [(to_camera @ c).z for c in corners]
+    any_front = mi.Bool(False)
+
+    def include(point, active):
+        nonlocal lo, hi
+        uv, _ = project(sensor, point)
         uv = uv + shift
-        lo = dr.minimum(lo, uv)
-        hi = dr.maximum(hi, uv)
-    x0 = dr.select(behind, 0, dr.clip(mi.Int32(dr.floor(lo.x)) - 1, 0, gw - 1))
-    y0 = dr.select(behind, 0, dr.clip(mi.Int32(dr.floor(lo.y)) - 1, 0, gh - 1))
-    x1 = dr.select(behind, gw - 1, dr.clip(mi.Int32(dr.floor(hi.x)) + 1, -1, gw - 1))
-    y1 = dr.select(behind, gh - 1, dr.clip(mi.Int32(dr.floor(hi.y)) + 1, -1, gh - 1))
-    inside = behind | ((hi.x >= -1) & (hi.y >= -1) & (lo.x <= gw + 1) & (lo.y <= gh + 1))
-    nonempty = inside & (x1 >= x0) & (y1 >= y0) & dr.isfinite(r)
+        lo = dr.select(active, dr.minimum(lo, uv), lo)
+        hi = dr.select(active, dr.maximum(hi, uv), hi)
+
+    for c in range(8):
+        front = depth[c] > plane
+        any_front |= front
+        include(corners[c], front)
+    for c in range(8):                       # the 12 edges: corners one bit apart
+        for a in range(3):
+            d = c | (1 << a)
+            if d == c:
+                continue
+            crosses = (depth[c] > plane) != (depth[d] > plane)
+            t = (plane - depth[c]) / dr.select(crosses, depth[d] - depth[c], 1.0)
+            include(dr.lerp(corners[c], corners[d], t), crosses)
+    whole = mi.Bool(sensor.needs_aperture_sample())
+    x0 = dr.select(whole, 0, dr.clip(mi.Int32(dr.floor(dr.maximum(lo.x, -2.0))) - 1, 0, gw - 1))
+    y0 = dr.select(whole, 0, dr.clip(mi.Int32(dr.floor(dr.maximum(lo.y, -2.0))) - 1, 0, gh - 1))
+    x1 = dr.select(whole, gw - 1, dr.clip(mi.Int32(dr.floor(dr.minimum(hi.x, gw + 2.0))) + 1,
+                                          -1, gw - 1))
+    y1 = dr.select(whole, gh - 1, dr.clip(mi.Int32(dr.floor(dr.minimum(hi.y, gh + 2.0))) + 1,
+                                          -1, gh - 1))
+    inside = whole | ((hi.x >= -1) & (hi.y >= -1) & (lo.x <= gw + 1) & (lo.y <= gh + 1))
+    visible = any_front | whole
+    nonempty = inside & visible & (x1 >= x0) & (y1 >= y0) & dr.isfinite(r)
     return x0, y0, x1, y1, nonempty
 
 
@@ -160,13 +216,23 @@ def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: Sampl
 
     # (record, tile) pairs: owner record by binary search over the offsets
     q = dr.arange(mi.UInt32, total)
-    rec = mi.UInt32(dr.binary_search(0, K, lambda i: dr.gather(mi.UInt32, offsets, i) <= q) - 1)
+    rec = find_owner(offsets, K, q)
     t = q - dr.gather(mi.UInt32, offsets, rec)
     n_x = mi.UInt32(dr.maximum(dr.gather(mi.Int32, ntx, rec), 1))
     t_y = t // n_x
     tile_x = dr.gather(mi.Int32, tx0, rec) + mi.Int32(t - t_y * n_x)
     tile_y = dr.gather(mi.Int32, ty0, rec) + mi.Int32(t_y)
+    # Tile culling: keep the pairs whose sphere reaches the bounding box of
+    # the tile's visible points (depth complexity: most of a record's box
+    # shows surfaces far in front of or behind its sphere)
+    keep = _sphere_meets_tile(records, rec, tile_x, tile_y, tile_bounds(gb, grid),
+                              (grid.width + TILE - 1) // TILE, accuracy)
+    kept = dr.compress(keep)
+    rec, tile_x, tile_y = [dr.gather(type(v), v, kept) for v in (rec, tile_x, tile_y)]
     dr.eval(rec, tile_x, tile_y)
+    total = dr.width(kept)
+    if total == 0:
+        return 0
 
     per_pair = TILE * TILE * grid.spp
     pairs_per_launch = max(1, MAX_LANES // TILE)
@@ -176,6 +242,57 @@ def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: Sampl
                      (x0, y0, x1, y1), start, n_pairs)
     buffer.eval()
     return total * per_pair
+
+
+def tile_bounds(gb: GBuffer, grid: SampleGrid):
+    """Per TILE x TILE pixel tile of ``grid``: the bounding box (lo, hi) of
+    its valid samples' positions (empty boxes have lo > hi).  Computed once
+    per G-buffer and kept on it."""
+    cached = getattr(gb, '_tile_bounds', None)
+    if cached is not None:
+        return cached
+    ntx = (grid.width + TILE - 1) // TILE
+    nty = (grid.height + TILE - 1) // TILE
+    x, y = grid.pixel_of(dr.arange(mi.UInt32, grid.count))
+    tile = (y // TILE) * ntx + x // TILE
+    lo = dr.full(mi.Point3f, dr.inf, ntx * nty)
+    hi = dr.full(mi.Point3f, -dr.inf, ntx * nty)
+    for a in range(3):
+        dr.scatter_reduce(dr.ReduceOp.Min, lo[a], gb.p[a], tile, gb.valid)
+        dr.scatter_reduce(dr.ReduceOp.Max, hi[a], gb.p[a], tile, gb.valid)
+    dr.eval(lo, hi)
+    gb._tile_bounds = (lo, hi)
+    return lo, hi
+
+
+def _sphere_meets_tile(records, rec, tile_x, tile_y, bounds, ntx, accuracy):
+    """Whether record ``rec``'s sphere of influence (radius a R) reaches the
+    bounding box of tile (tile_x, tile_y)."""
+    lo, hi = bounds
+    tile = mi.UInt32(tile_y) * ntx + mi.UInt32(tile_x)
+    t_lo = dr.gather(mi.Point3f, lo, tile)
+    t_hi = dr.gather(mi.Point3f, hi, tile)
+    pk = dr.gather(mi.Point3f, records.p, rec)
+    r = accuracy * dr.gather(mi.Float, records.R, rec)
+    nearest = dr.clip(pk, t_lo, t_hi)
+    return (t_lo.x <= t_hi.x) & (dr.squared_norm(nearest - pk) <= dr.square(r))
+
+
+@dr.syntax
+def find_owner(offsets, count: int, q):
+    """The last index i < ``count`` with ``offsets[i] <= q`` (offsets
+    non-decreasing from 0): which record an expanded lane belongs to.  A
+    symbolic loop with the bound as an opaque value, so a growing cache
+    (``count``) reuses the compiled kernel (``dr.binary_search`` unrolls
+    log2(count) steps with literal bounds)."""
+    lo = mi.UInt32(0)
+    hi = dr.opaque(mi.UInt32, count) + 0 * q
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        ok = dr.gather(mi.UInt32, offsets, mid) <= q
+        lo = dr.select(ok, mid, lo)
+        hi = dr.select(ok, hi, mid)
+    return lo
 
 
 @dr.syntax
