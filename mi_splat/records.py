@@ -27,7 +27,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from .soa import SoA, from_numpy, to_numpy
+from .soa import SoA, from_numpy, nonempty, to_numpy
 
 
 class RecordSet(SoA):
@@ -46,30 +46,35 @@ class RecordSet(SoA):
         return cls.from_numpy(cls.types(), arrays)
 
 
-class RecordCache:
-    """The records of one scene, persistent across renders (Algorithm 2 reuses
-    them from frame to frame).
+class _Cache:
+    """Records of one kind, persistent across renders (Algorithm 2 reuses
+    them from frame to frame); ``records`` is a record set or ``None``."""
 
-    ``records`` is a :class:`RecordSet` (or ``None`` when empty).
-    """
+    KIND = None     # the record set class
 
-    def __init__(self, records: RecordSet | None = None):
+    def __init__(self, records=None):
         self.records = records if records is not None and len(records) > 0 else None
 
     def __len__(self) -> int:
         return 0 if self.records is None else len(self.records)
 
-    def __repr__(self) -> str:
-        return f'RecordCache[{len(self)} records]'
-
-    def append(self, new: RecordSet | None):
+    def append(self, new):
         """Add records (evaluated once, so later kernels only read them)."""
         if new is None or len(new) == 0:
             return
-        self.records = RecordSet.concat([self.records, new]).eval()
+        self.records = self.KIND.concat([self.records, new]).eval()
 
     def clear(self):
         self.records = None
+
+
+class RecordCache(_Cache):
+    """The irradiance records of one scene (a :class:`RecordSet`)."""
+
+    KIND = RecordSet
+
+    def __repr__(self) -> str:
+        return f'RecordCache[{len(self)} records]'
 
     def to_numpy(self) -> dict:
         """Records as NumPy arrays: ``p``, ``n``, ``E`` (K, 3), ``R`` (K,),
@@ -143,11 +148,9 @@ class RadianceRecordSet:
 
     @classmethod
     def concat(cls, parts):
-        parts = [p for p in parts if p is not None and len(p) > 0]
-        if not parts:
-            return None
-        if len(parts) == 1:
-            return parts[0]
+        parts = nonempty(parts)
+        if len(parts) <= 1:
+            return parts[0] if parts else None
         arrays = [p.to_numpy() for p in parts]
         if len({int(a['order']) for a in arrays}) != 1:
             raise ValueError('RadianceRecordSet.concat: records of different HSH orders')
@@ -156,31 +159,17 @@ class RadianceRecordSet:
         return cls.from_numpy(out)
 
 
-class RadianceCache:
-    """The radiance records of one scene (``records`` is a
-    :class:`RadianceRecordSet` or ``None``)."""
+class RadianceCache(_Cache):
+    """The radiance records of one scene (a :class:`RadianceRecordSet`)."""
 
-    def __init__(self, records: RadianceRecordSet | None = None):
-        self.records = records if records is not None and len(records) > 0 else None
-
-    def __len__(self) -> int:
-        return 0 if self.records is None else len(self.records)
+    KIND = RadianceRecordSet
 
     def __repr__(self) -> str:
-        order = self.records.order if self.records is not None else 0
-        return f'RadianceCache[{len(self)} records, order {order}]'
+        return f'RadianceCache[{len(self)} records, order {self.order}]'
 
     @property
     def order(self) -> int:
         return 0 if self.records is None else self.records.order
-
-    def append(self, new: RadianceRecordSet | None):
-        if new is None or len(new) == 0:
-            return
-        self.records = RadianceRecordSet.concat([self.records, new]).eval()
-
-    def clear(self):
-        self.records = None
 
     def to_numpy(self) -> dict:
         if self.records is None:

@@ -55,11 +55,9 @@ class SoA:
     @classmethod
     def concat(cls, parts):
         """Concatenate sets of the same type entry-wise."""
-        parts = [p for p in parts if p is not None and len(p) > 0]
-        if not parts:
-            return None
-        if len(parts) == 1:
-            return parts[0]
+        parts = nonempty(parts)
+        if len(parts) <= 1:
+            return parts[0] if parts else None
         # Join on the host.  A Dr.Jit concatenation bakes the parts' sizes
         # into its kernel (and a concatenation of n arrays is one kernel with
         # n inputs): a cache growing by a few records per frame would compile
@@ -116,3 +114,8 @@ def from_numpy(kind, a: np.ndarray):
     for i in range(a.shape[0]):
         out[i] = from_numpy(type(out[i]), a[i])
     return out
+
+
+def nonempty(parts) -> list:
+    """The parts that are neither ``None`` nor empty."""
+    return [p for p in parts if p is not None and len(p) > 0]

@@ -24,6 +24,15 @@ def cornell(res=64, **params):
     return mi.load_file(str(SCENES / 'cornell_box.xml'), res=res, **params)
 
 
+def centre_camera(res):
+    """A camera at the origin looking down +z (60 degrees, box filter): the
+    view from the centre of the closed spheres of the analytic tests."""
+    return {'type': 'perspective', 'fov': 60,
+            'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1],
+                                                       up=[0, 1, 0]),
+            'film': {'type': 'hdrfilm', 'width': res, 'height': res, 'rfilter': {'type': 'box'}}}
+
+
 def splat_integrator(**params):
     return mi.load_dict({'type': 'radiance_cache_splat', **params})
 

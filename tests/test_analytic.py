@@ -4,7 +4,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import splat_integrator
+from conftest import centre_camera, splat_integrator
 
 RHO, LE = 0.5, 1.0
 
@@ -17,11 +17,7 @@ def closed_sphere(res=24):
         'sphere': {'type': 'sphere', 'radius': 1.0, 'flip_normals': True,
                    'bsdf': {'type': 'diffuse', 'reflectance': {'type': 'rgb', 'value': RHO}},
                    'emitter': {'type': 'area', 'radiance': {'type': 'rgb', 'value': LE}}},
-        'sensor': {'type': 'perspective', 'fov': 60,
-                   'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 0],
-                                                              target=[0, 0, 1], up=[0, 1, 0]),
-                   'film': {'type': 'hdrfilm', 'width': res, 'height': res,
-                            'rfilter': {'type': 'box'}}}})
+        'sensor': centre_camera(res)})
 
 
 @pytest.mark.parametrize('max_depth, expected', [

@@ -10,7 +10,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import cornell, splat_integrator
+from conftest import centre_camera, cornell, splat_integrator
 from mi_splat import brdf, gbuffer, hsh, radiance_splat, splat
 from mi_splat.gbuffer import SampleGrid
 
@@ -26,11 +26,7 @@ def glossy_sphere(res=24, exponent=EXP):
                    'bsdf': {'type': 'phong', 'exponent': exponent, 'diffuse_reflectance': KD,
                             'specular_reflectance': KS},
                    'emitter': {'type': 'area', 'radiance': {'type': 'rgb', 'value': LE}}},
-        'sensor': {'type': 'perspective', 'fov': 60,
-                   'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 0],
-                                                              target=[0, 0, 1], up=[0, 1, 0]),
-                   'film': {'type': 'hdrfilm', 'width': res, 'height': res,
-                            'rfilter': {'type': 'box'}}}})
+        'sensor': centre_camera(res)})
 
 
 def sphere_solution():
