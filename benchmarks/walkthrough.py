@@ -4,9 +4,11 @@
 
 Renders scenes/sponza_walkthrough.json twice with one persistent cache and at
 most 100 new records per frame (the paper's Sam session: 512 x 512, accuracy
-0.5): the first pass fills the cache, the second finds it full.  Reports
-frames per second while filling and with a full cache (the first frame, which
-compiles the kernels, apart), median stage times per frame, and the flicker
+0.5): the first pass fills the cache, the second finds it nearly full, a
+third replays the path with no new records allowed.  Reports frames per
+second while filling, for frames that needed no new record, and for the
+replay (the first frame, which compiles the kernels, apart), median stage
+times per frame, and the flicker
 of the indirect light against converged `path` renders of the same frames.
 Paper: 5 fps filling, 32 fps full (Sam, 63K triangles, a 2005 GPU).
 """
@@ -60,6 +62,10 @@ def main(argv=None):
         frames.append(walk.frame(t))
     filling = [f for f in frames[1:] if f.stats['new_records'] > 0]
     full = [f for f in frames[1:] if f.stats['new_records'] == 0]
+    # A third pass with the cache as the first two left it and no new records
+    # (any sample still uncovered takes the hole-filling estimate)
+    walk.max_new_records = 0
+    replay = [walk.frame(t) for t in progress(times, desc='replay', total=len(times))]
 
     def summary(group):
         if not group:
@@ -80,6 +86,8 @@ def main(argv=None):
     result = {'machine': machine(), 'scene': 'sponza', 'res': args.res,
               'accuracy': args.accuracy, 'max_new_records': args.max_new_records,
               'frames_per_pass': len(times), 'filling': summary(filling), 'full': summary(full),
+              'replay': summary(replay),
+              'replay_covered_min': min(f.stats['covered'] for f in replay),
               'records': frames[-1].stats['records'],
               'frames_to_fill': 1 + len(filling),
               'flicker_full_cache': ours, 'flicker_path': flicker(ref),
@@ -90,7 +98,7 @@ def main(argv=None):
 
     print(f'Sponza {args.res}x{args.res}, a = {args.accuracy}, at most '
           f'{args.max_new_records} new records per frame, {len(times)} frames per pass')
-    for name in ('filling', 'full'):
+    for name in ('filling', 'full', 'replay'):
         s = result[name]
         if s is None:
             print(f'  {name}: no frames')
@@ -99,6 +107,8 @@ def main(argv=None):
                            if v > 5e-4 and k != 'total')
         print(f'  {name:8s} {s["frames"]:3d} frames, {s["fps"]:5.1f} fps '
               f'(median {s["median_frame_s"] * 1e3:.0f} ms; stages ms: {stages})')
+    print(f'  (full: frames of passes 1-2 that needed no new record; replay: pass 3 with no '
+          f'new records allowed, covered >= {result["replay_covered_min"]:.3f})')
     print(f'  records at the end: {result["records"]}; frames with new records: {len(filling)}')
     print(f'  flicker of the indirect light (full cache, {size}^2): {ours:.4f}; '
           f'path at {args.reference_spp} spp: {result["flicker_path"]:.4f}')

@@ -36,29 +36,34 @@ def reflected_direct(scene: mi.Scene, sampler: mi.Sampler, si: mi.SurfaceInterac
     n_b = mi.Float(bsdf_samples)
 
     # ---------------------- Emitter sampling ----------------------
-    i = mi.UInt32(0)
-    while i < emitter_samples:
-        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(active), True, active)
-        wo = si.to_local(ds.d)
-        f, bsdf_pdf = bsdf.eval_pdf(ctx, si, wo, active & (ds.pdf != 0))
-        mis = dr.select(ds.delta, 1.0, _power_heuristic(n_e * ds.pdf, n_b * bsdf_pdf))
-        result += dr.select(active & (ds.pdf != 0), f * em_weight * mis, 0.0) / n_e
-        i += 1
+    # (A strategy with no samples is not traced at all: a symbolic loop of
+    # zero iterations still costs its tracing on every call.)
+    if emitter_samples > 0:
+        i = mi.UInt32(0)
+        while i < emitter_samples:
+            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(active), True,
+                                                           active)
+            wo = si.to_local(ds.d)
+            f, bsdf_pdf = bsdf.eval_pdf(ctx, si, wo, active & (ds.pdf != 0))
+            mis = dr.select(ds.delta, 1.0, _power_heuristic(n_e * ds.pdf, n_b * bsdf_pdf))
+            result += dr.select(active & (ds.pdf != 0), f * em_weight * mis, 0.0) / n_e
+            i += 1
 
     # ----------------------- BSDF sampling ------------------------
-    j = mi.UInt32(0)
-    while j < bsdf_samples:
-        bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active),
-                                      sampler.next_2d(active), active)
-        ray = si.spawn_ray(si.to_world(bs.wo))
-        si_em = scene.ray_intersect(ray, active & (bs.pdf > 0))
-        Le = si_em.emitter(scene).eval(si_em, active & (bs.pdf > 0))
-        delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-        ds = mi.DirectionSample3f(scene, si_em, si)
-        em_pdf = scene.pdf_emitter_direction(si, ds, active & ~delta)
-        mis = dr.select(delta, 1.0, _power_heuristic(n_b * bs.pdf, n_e * em_pdf))
-        result += dr.select(active & (bs.pdf > 0), bsdf_weight * Le * mis, 0.0) / n_b
-        j += 1
+    if bsdf_samples > 0:
+        j = mi.UInt32(0)
+        while j < bsdf_samples:
+            bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active),
+                                          sampler.next_2d(active), active)
+            ray = si.spawn_ray(si.to_world(bs.wo))
+            si_em = scene.ray_intersect(ray, active & (bs.pdf > 0))
+            Le = si_em.emitter(scene).eval(si_em, active & (bs.pdf > 0))
+            delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            ds = mi.DirectionSample3f(scene, si_em, si)
+            em_pdf = scene.pdf_emitter_direction(si, ds, active & ~delta)
+            mis = dr.select(delta, 1.0, _power_heuristic(n_b * bs.pdf, n_e * em_pdf))
+            result += dr.select(active & (bs.pdf > 0), bsdf_weight * Le * mis, 0.0) / n_b
+            j += 1
 
     return result
 

@@ -271,11 +271,20 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             for name in image_names:
                 v = layers[name]
                 channels += [v.x, v.y, v.z] if dr.depth_v(v) > 1 else [v]
-            block = mi.ImageBlock(film.crop_size(), film.crop_offset(), len(channels) + 1,
-                                  film.rfilter())
-            block.put(gb.pos, channels + [mi.Float(1.0)])
-            raw = np.array(block.tensor())
-        raw = raw[..., :-1] / np.maximum(raw[..., -1:], 1e-20)
+            w, h = [int(v) for v in film.crop_size()]
+            if film.rfilter().is_box_filter() and (grid.width, grid.height) == (w, h):
+                # A box filter puts every sample in its own pixel with weight
+                # one: the pixel is the mean of its samples (sample order is
+                # pixel-major), without an image block
+                raw = np.stack([np.array(dr.block_sum(c, grid.spp) / grid.spp
+                                         if grid.spp > 1 else c).reshape(h, w)
+                                for c in channels], axis=-1)
+            else:
+                block = mi.ImageBlock(film.crop_size(), film.crop_offset(), len(channels) + 1,
+                                      film.rfilter())
+                block.put(gb.pos, channels + [mi.Float(1.0)])
+                raw = np.array(block.tensor())
+                raw = raw[..., :-1] / np.maximum(raw[..., -1:], 1e-20)
         out, c = {}, 0
         for name in image_names:
             width = 1 if name == 'weight' else 3
