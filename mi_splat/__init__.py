@@ -17,7 +17,7 @@ import importlib
 
 import mitsuba as mi
 
-__all__ = ['PLUGIN_NAME', 'register', 'RecordCache']
+__all__ = ['PLUGIN_NAME', 'register', 'RecordCache', 'RadianceCache']
 __version__ = '0.1.0'
 
 PLUGIN_NAME = 'radiance_cache_splat'
@@ -68,7 +68,7 @@ register()
 
 
 def __getattr__(name):
-    if name == 'RecordCache':
-        from .records import RecordCache
-        return RecordCache
+    if name in ('RecordCache', 'RadianceCache'):
+        from . import records
+        return getattr(records, name)
     raise AttributeError(name)

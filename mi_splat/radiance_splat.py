@@ -45,11 +45,16 @@ TILT_CHUNK = 1 << 17       # tilted pairs per launch (scratch: pairs x n^2 colou
 
 
 @lru_cache(maxsize=None)
-def _tilt_table(order: int):
-    """The tilt table of ``order`` as a flat Dr.Jit array, with the block
-    structure (per block-order row: first column, column count) and the
-    permutation from block order to index order."""
-    t = hsh.TiltTable(order)
+def _tilt_matrices(order: int) -> hsh.TiltTable:
+    return hsh.TiltTable(order)
+
+
+@lru_cache(maxsize=None)
+def _tilt_table(order: int, variant: str):
+    """The tilt table of ``order`` as a flat Dr.Jit array (of ``variant``),
+    with the block structure (per block-order row: first column, column
+    count) and the permutation from block order to index order."""
+    t = _tilt_matrices(order)
     n2 = hsh.count(order)
     lo = np.where(np.arange(n2) < t.n_cos, 0, t.n_cos).astype(np.uint32)
     width = np.where(np.arange(n2) < t.n_cos, t.n_cos, n2 - t.n_cos).astype(np.uint32)
@@ -205,7 +210,7 @@ def _eval_tilted(records, gb, materials, k, s):
     the pixel's frame."""
     order_r = records.order
     n2 = hsh.count(order_r)
-    table, T, blk_lo, blk_w, perm = _tilt_table(order_r)
+    table, T, blk_lo, blk_w, perm = _tilt_table(order_r, mi.variant())
     P = dr.width(k)
     frame, dp, wo, mat, order = _pair_setup(records, gb, materials, k, s)
     n = dr.gather(mi.Vector3f, gb.n, s)

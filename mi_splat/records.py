@@ -67,6 +67,19 @@ class _Cache:
     def clear(self):
         self.records = None
 
+    def save(self, path: str | os.PathLike):
+        """Write the records to a NumPy ``.npz`` file."""
+        np.savez(path, **self.to_numpy())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike):
+        """Read records written by :meth:`save` (for the current variant)."""
+        with np.load(path) as f:
+            arrays = {k: f[k] for k in f.files}
+        if arrays['R'].shape[0] == 0:
+            return cls()
+        return cls.from_numpy(arrays)
+
 
 class RecordCache(_Cache):
     """The irradiance records of one scene (a :class:`RecordSet`)."""
@@ -84,19 +97,6 @@ class RecordCache(_Cache):
                       'grad_r': (0, 3, 3), 'grad_t': (0, 3, 3)}
             return {k: np.zeros(s, np.float32) for k, s in shapes.items()}
         return self.records.to_numpy()
-
-    def save(self, path: str | os.PathLike):
-        """Write the records to a NumPy ``.npz`` file."""
-        np.savez(path, **self.to_numpy())
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> 'RecordCache':
-        """Read records written by :meth:`save` (for the current variant)."""
-        with np.load(path) as f:
-            arrays = {k: f[k] for k in RecordSet.FIELDS}
-        if arrays['R'].shape[0] == 0:
-            return cls()
-        return cls.from_numpy(arrays)
 
     @classmethod
     def from_numpy(cls, arrays: dict) -> 'RecordCache':
@@ -170,6 +170,11 @@ class RadianceCache(_Cache):
     @property
     def order(self) -> int:
         return 0 if self.records is None else self.records.order
+
+    @classmethod
+    def from_numpy(cls, arrays: dict) -> 'RadianceCache':
+        """Build a cache from arrays shaped as :meth:`to_numpy` returns them."""
+        return cls(RadianceRecordSet.from_numpy(arrays))
 
     def to_numpy(self) -> dict:
         if self.records is None:

@@ -10,6 +10,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+import mi_splat
 from conftest import centre_camera, cornell, splat_integrator
 from mi_splat import brdf, gbuffer, hsh, radiance_splat, splat
 from mi_splat.gbuffer import SampleGrid
@@ -143,6 +144,20 @@ def test_radiance_splat_equals_bruteforce_gather(sphere_render):
             checked += 1
             np.testing.assert_allclose(kernel[s], num / den, rtol=0.01, atol=1e-4)
     assert checked >= 12
+
+
+def test_radiance_cache_save_load(sphere_render, tmp_path):
+    """Saved and loaded caches splat the same glossy light, adding no records."""
+    integ, layers, scene = sphere_render
+    integ.cache.save(tmp_path / 'irradiance.npz')
+    integ.radiance_cache.save(tmp_path / 'radiance.npz')
+    fresh = splat_integrator(**integ.parameters())
+    fresh._bind_scene(scene)
+    fresh.cache = mi_splat.RecordCache.load(tmp_path / 'irradiance.npz')
+    fresh.radiance_cache = mi_splat.RadianceCache.load(tmp_path / 'radiance.npz')
+    again = fresh.render_layers(scene, spp=4, names=('glossy',))
+    assert fresh.stats['new_radiance_records'] == 0 and fresh.stats['new_records'] == 0
+    np.testing.assert_allclose(again['glossy'], layers['glossy'], rtol=1e-4, atol=1e-6)
 
 
 def test_diffuse_scene_does_no_harmonics_work():

@@ -9,6 +9,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+import mi_splat
 from conftest import ROOT, SCENES, cornell, splat_integrator
 from mi_splat.walkthrough import CameraPath, Walkthrough, flicker, set_pose
 
@@ -101,17 +102,12 @@ def test_full_cache_frame_equals_fresh_render(filled, tmp_path):
     scene, integ, path, walk, frames, _ = filled
     integ.cache.save(tmp_path / 'records.npz')
     fresh = splat_integrator(**integ.parameters())
-    fresh.cache = mi_splat_cache(tmp_path / 'records.npz')
+    fresh.cache = mi_splat.RecordCache.load(tmp_path / 'records.npz')
     fresh._bind_scene(scene)      # the records belong to this scene
     set_pose(scene.sensors()[0], path, path.times()[-1])
     layers = fresh.render_layers(scene, seed=walk.seed, spp=walk.spp, names=('rgb', 'indirect'))
     assert fresh.stats['new_records'] == 0
     np.testing.assert_allclose(layers['indirect'], frames[-1].indirect, rtol=1e-4, atol=1e-6)
-
-
-def mi_splat_cache(path):
-    import mi_splat
-    return mi_splat.RecordCache.load(path)
 
 
 def test_moving_camera_compiles_nothing(filled):
@@ -166,3 +162,15 @@ def test_walkthrough_cli(tmp_path):
 def test_sponza_path_file_loads():
     path = CameraPath.load(ROOT / 'scenes' / 'sponza_walkthrough.json')
     assert path.duration > 0 and len(path.times()) > 10
+
+
+def test_video_writer_formats(tmp_path):
+    """MP4 through imageio-ffmpeg, GIF when asked (the fallback format)."""
+    from mi_splat.io import write_video
+    frames = [np.full((16, 24, 3), 40 * i, np.uint8) for i in range(4)]
+    mp4 = write_video(tmp_path / 'a.mp4', frames, fps=4)
+    gif = write_video(tmp_path / 'b.gif', frames, fps=4)
+    assert mp4.suffix == '.mp4' and mp4.stat().st_size > 0
+    assert gif.suffix == '.gif' and gif.stat().st_size > 0
+    import imageio.v2 as imageio
+    assert len(imageio.mimread(str(gif))) == 4
