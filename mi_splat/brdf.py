@@ -138,7 +138,7 @@ def classify(bsdf, hsh_order, max_order: int) -> Material:
             nq = n * (n + 1) // 2
             return Material(name, mid, 'cached', n, frac, table=coeffs[:, :nq].copy())
     return Material(name, mid, 'traced', top, captured(coeffs, energy, top),
-                    reason=f'order {top} keeps {captured(coeffs, energy, top):.0%} of the '
+                    reason=f'order {top} keeps {captured(coeffs, energy, top):.1%} of the '
                            f'lobe (< {CAPTURE:.0%})')
 
 
