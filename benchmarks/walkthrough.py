@@ -44,7 +44,7 @@ def main(argv=None):
     import mi_splat  # noqa: F401
     from mi_splat.progress import progress
     from mi_splat.walkthrough import (CameraPath, Walkthrough, downsample, flicker,
-                                      path_indirect, set_pose, small_sensor)
+                                      path_flicker)
 
     scene = mi.load_file(str(ROOT / 'scenes' / 'sponza.xml'), res=args.res)
     path = CameraPath.load(ROOT / 'scenes' / 'sponza_walkthrough.json')
@@ -78,11 +78,6 @@ def main(argv=None):
 
     size = args.reference_res
     ours = flicker([downsample(f.indirect, size) for f in frames[len(times):]])
-    ref = []
-    sensor = small_sensor(scene.sensors()[0], size)
-    for t in progress(times, desc='path reference', total=len(times)):
-        set_pose(sensor, path, t)
-        ref.append(path_indirect(scene, sensor, args.reference_spp))
     result = {'machine': machine(), 'scene': 'sponza', 'res': args.res,
               'accuracy': args.accuracy, 'max_new_records': args.max_new_records,
               'frames_per_pass': len(times), 'filling': summary(filling), 'full': summary(full),
@@ -90,7 +85,8 @@ def main(argv=None):
               'replay_covered_min': min(f.stats['covered'] for f in replay),
               'records': frames[-1].stats['records'],
               'frames_to_fill': 1 + len(filling),
-              'flicker_full_cache': ours, 'flicker_path': flicker(ref),
+              'flicker_full_cache': ours,
+              'flicker_path': path_flicker(scene, path, times, args.reference_spp, size),
               'per_frame': [f.stats for f in frames]}
     out = ROOT / 'benchmarks' / 'results' / f'walkthrough_sponza_{args.res}.json'
     out.parent.mkdir(parents=True, exist_ok=True)

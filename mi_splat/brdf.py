@@ -137,9 +137,9 @@ def classify(bsdf, hsh_order, max_order: int) -> Material:
         if frac >= CAPTURE:
             nq = n * (n + 1) // 2
             return Material(name, mid, 'cached', n, frac, table=coeffs[:, :nq].copy())
-    return Material(name, mid, 'traced', top, captured(coeffs, energy, top),
-                    reason=f'order {top} keeps {captured(coeffs, energy, top):.1%} of the '
-                           f'lobe (< {CAPTURE:.0%})')
+    # (the loop's last fraction is that of order ``top``)
+    return Material(name, mid, 'traced', top, frac,
+                    reason=f'order {top} keeps {frac:.1%} of the lobe (< {CAPTURE:.0%})')
 
 
 class GlossyMaterials:

@@ -167,8 +167,7 @@ def _walkthrough(args) -> int:
     import csv
 
     from .io import to_srgb8, write_video
-    from .walkthrough import (CameraPath, Walkthrough, downsample, flicker, path_indirect,
-                              set_pose, small_sensor)
+    from .walkthrough import CameraPath, Walkthrough, downsample, flicker, path_flicker
 
     path = CameraPath.load(args.path)
     scene, integrator = _scene_and_integrator(
@@ -201,13 +200,7 @@ def _walkthrough(args) -> int:
     ours = flicker([downsample(f, size) for f in indirect])
     report = {'frames': len(rows), 'flicker_splat': ours}
     if args.reference_spp > 0:
-        from .progress import progress
-        sensor = small_sensor(scene.sensors()[0], size)
-        ref = []
-        for t in progress(times, desc='path reference', total=len(times)):
-            set_pose(sensor, path, t)
-            ref.append(path_indirect(scene, sensor, args.reference_spp))
-        report['flicker_path'] = flicker(ref)
+        report['flicker_path'] = path_flicker(scene, path, times, args.reference_spp, size)
         report['flicker_ratio'] = ours / max(report['flicker_path'], 1e-30)
     seconds = [r['seconds'] for r in rows[1:]] or [rows[0]['seconds']]
     filling = [r['seconds'] for r in rows[1:] if r['new_records'] > 0]

@@ -131,7 +131,7 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
 
     if materials is not None and materials.materials:
-        mat, traced = materials.lookup(si.bsdf(), hit & front)
+        mat, traced = materials.lookup(bsdf, hit & front)
     else:
         mat, traced = mi.UInt32(NONE), mi.Bool(False)
 

@@ -361,9 +361,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             self.cache.append(placed[0].records)
             if glossy:
                 self.radiance_cache.append(placed[1].records)
-        empty = placement.PlacementResult(None, 0, 0, 0)
-        placed_i = placed[0] if kinds else empty
-        placed_r = placed[1] if len(kinds) > 1 else empty
+        else:
+            placed = []
+        # One result per kind of record (none placed where a kind is absent)
+        none = placement.PlacementResult(None, 0, 0, 0)
+        placed_i, placed_r = placed + [none] * (2 - len(placed))
 
         with timer('direct'):
             Ld = self._direct(scene, sampler, gb)
@@ -372,7 +374,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         with timer('compose'):
             layers = _compose(gb, grid, buffer, r_buffer, Ld, Lt)    # normalise, combine
 
-        direct_rays = self.emitter_samples + self.bsdf_samples if self.max_depth != 1 else 0
+        direct_rays = sum(self._direct_samples(scene)) if self.max_depth != 1 else 0
         uncovered = placed_i.uncovered + placed_r.uncovered
         served = sum(int(dr.count(k.valid)[0]) for k in kinds)
         self.stats = {
@@ -428,13 +430,18 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _direct(self, scene, sampler, gb):
         if self.max_depth == 1:
             return mi.Color3f(0.0)
-        bsdf_samples = self.bsdf_samples
-        if self.emitter_samples > 0 and direct.only_delta_emitters(scene):
-            bsdf_samples = 0    # BSDF samples cannot hit point or directional lights
-        Ld = mi.Color3f(direct.direct_image(scene, sampler, gb.o, gb.d, self.emitter_samples,
-                                            bsdf_samples))
+        Ld = mi.Color3f(direct.direct_image(scene, sampler, gb.o, gb.d,
+                                            *self._direct_samples(scene)))
         dr.eval(Ld)
         return Ld
+
+    def _direct_samples(self, scene):
+        """Emitter and BSDF samples of direct light per pixel sample; none of
+        the BSDF kind where every light is a point or directional light (a
+        BSDF sample cannot hit one)."""
+        if self.emitter_samples > 0 and direct.only_delta_emitters(scene):
+            return self.emitter_samples, 0
+        return self.emitter_samples, self.bsdf_samples
 
     def _splat_buffer(self, count, accuracy=None):
         return splat.SplatBuffer(count, accuracy or self.accuracy,

@@ -89,22 +89,16 @@ def splat_radiance(records: RadianceRecordSet | None, gb: GBuffer, sensor: mi.Se
         work['tilted'] += dr.width(tilt)
         if dr.width(flat) > 0:
             r, s, ww = [dr.gather(type(v), v, flat) for v in (rec, sample, w)]
-            _accumulate(buffer, s, ww, _eval_flat(records, gb, materials, r, s))
+            buffer.add(s, ww, _eval_flat(records, gb, materials, r, s))
+            buffer.eval()
         for t0 in range(0, dr.width(tilt), TILT_CHUNK):
             part = dr.gather(mi.UInt32, tilt, dr.arange(mi.UInt32, min(TILT_CHUNK,
                              dr.width(tilt) - t0)) + dr.opaque(mi.UInt32, t0))
             r, s, ww = [dr.gather(type(v), v, part) for v in (rec, sample, w)]
-            _accumulate(buffer, s, ww, _eval_tilted(records, gb, materials, r, s))
+            buffer.add(s, ww, _eval_tilted(records, gb, materials, r, s))
+            buffer.eval()
     buffer.eval()
     return work
-
-
-def _accumulate(buffer, sample, w, Lo):
-    w = buffer.accumulated(w)
-    for c in range(3):
-        dr.scatter_reduce(dr.ReduceOp.Add, buffer.E[c], w * Lo[c], sample)
-    dr.scatter_reduce(dr.ReduceOp.Add, buffer.w, w, sample)
-    buffer.eval()
 
 
 def _pairs(records, gb, grid, accuracy, offsets, box, start, n):

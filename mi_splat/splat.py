@@ -53,6 +53,14 @@ class SplatBuffer:
     def accumulated(self, w):
         return w - 1.0 / self.accuracy if self.smooth else w
 
+    def add(self, sample, w, value, active=True):
+        """Scatter-add one contribution per lane: ``w value`` and ``w`` (the
+        accumulated weight, see :meth:`accumulated`) at ``sample``."""
+        w = self.accumulated(w)
+        for c in range(3):
+            dr.scatter_reduce(dr.ReduceOp.Add, self.E[c], w * value[c], sample, active)
+        dr.scatter_reduce(dr.ReduceOp.Add, self.w, w, sample, active)
+
     def eval(self):
         dr.eval(*self.E, self.w)
         return self
@@ -321,7 +329,6 @@ def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
     grad_t = dr.gather(mi.Matrix3f, records.grad_t, k, column)
 
     width = grid.width
-    sum_E, sum_w = buffer.E, buffer.w
     count = mi.UInt32(dr.maximum(rows, 0)) * spp
     i = mi.UInt32(0)
     while i < count:
@@ -334,8 +341,5 @@ def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
         w = record_weight(p, n, pk, nk, Rk)                         # Eq. (2)
         active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
         E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
-        w = buffer.accumulated(w)
-        for c in range(3):
-            dr.scatter_reduce(dr.ReduceOp.Add, sum_E[c], w * E[c], sample, active)
-        dr.scatter_reduce(dr.ReduceOp.Add, sum_w, w, sample, active)
+        buffer.add(sample, w, E, active)
         i += 1

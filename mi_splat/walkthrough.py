@@ -214,6 +214,20 @@ def small_sensor(sensor: mi.Sensor, width: int) -> mi.Sensor:
                  'rfilter': {'type': 'box'}, 'pixel_format': 'rgb'}})
 
 
+def path_flicker(scene: mi.Scene, path: CameraPath, times, spp: int, width: int,
+                 sensor: int = 0, show_progress: bool = True) -> float:
+    """:func:`flicker` of converged ``path`` renders of the first indirect
+    bounce (:func:`path_indirect`) at the given frame times, on a
+    ``width``-pixel copy of the scene's sensor (:func:`small_sensor`)."""
+    from .progress import progress
+    small = small_sensor(scene.sensors()[sensor], width)
+    frames = []
+    for t in progress(times, desc='path reference', enabled=show_progress, total=len(times)):
+        set_pose(small, path, t)
+        frames.append(path_indirect(scene, small, spp))
+    return flicker(frames)
+
+
 def path_indirect(scene: mi.Scene, sensor, spp: int, seed: int = 0) -> np.ndarray:
     """The first indirect bounce by path tracing: ``path`` at max_depth 3
     minus ``path`` at max_depth 2, each at ``spp`` (the difference carries

@@ -5,7 +5,6 @@ reuse, the CLI."""
 import json
 
 import drjit as dr
-import mitsuba as mi
 import numpy as np
 import pytest
 
