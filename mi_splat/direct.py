@@ -1,10 +1,20 @@
-"""Direct lighting: emitter sampling and BSDF sampling combined with multiple
-importance sampling (power heuristic), as in Mitsuba's ``direct`` integrator.
+"""Direct lighting, each emitter by the estimator its route gives it
+(:mod:`mi_splat.lights`).
 
-The same estimator serves two places: the image (Algorithm 2, "combine with
-direct lighting") and the hemisphere samples of records, where the light
-reflected at each hit point is its direct light only (next-event estimation,
-``bsdf_samples=0``), so that a record holds first-bounce indirect irradiance.
+* Exact delta lights: one evaluation and one shadow ray per light
+  (:func:`exact_lights`).
+* Sampled emitters: emitter sampling and BSDF sampling combined with
+  multiple importance sampling (power heuristic), as in Mitsuba's
+  ``direct`` integrator (:func:`sampled_lights`).  In the image the
+  samples are stratified across the samples of each pixel
+  (:class:`mi_splat.strata.PixelStrata`), so their error falls faster than 1/N for smooth
+  light and soft shadows.
+
+The same estimators serve three places: the image (Algorithm 2, "combine
+with direct lighting", :func:`image_direct`), the hemisphere samples of
+records, where the light reflected at each hit is its direct light only
+(next-event estimation, :func:`hit_direct`), so that a record holds
+first-bounce indirect light; and traced glossy lobes.
 """
 
 from __future__ import annotations
@@ -12,37 +22,67 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from .lights import EmitterSet, LightRouting, shadow_ray
+from . import strata as st
+from .strata import PixelStrata
+
 
 def _power_heuristic(a, b):
     a2, b2 = dr.square(a), dr.square(b)
     return dr.select(a2 > 0, a2 / (a2 + b2), 0.0)
 
 
-@dr.syntax
-def reflected_direct(scene: mi.Scene, sampler: mi.Sampler, si: mi.SurfaceInteraction3f,
-                     emitter_samples: int, bsdf_samples: int, active: mi.Bool) -> mi.Spectrum:
-    """Direct light reflected at ``si`` towards ``si.wi`` (all BSDF lobes).
+# ----------------------------------------------------------------------------
+#                               Estimators
+# ----------------------------------------------------------------------------
 
+def exact_lights(scene: mi.Scene, lights: list, si, bsdf, ctx, active) -> mi.Spectrum:
+    """Light reflected from each delta light of ``lights``, evaluated once
+    with one shadow ray (the sample of a delta light is its only one)."""
+    result = mi.Spectrum(0.0)
+    for emitter in lights:
+        ds, weight = emitter.sample_direction(si, mi.Point2f(0.5), active)
+        ok = active & (ds.pdf != 0)
+        infinite = mi.has_flag(emitter.flags(), mi.EmitterFlags.Infinite)
+        ok &= ~scene.ray_test(shadow_ray(si, ds, infinite), ok)
+        f = bsdf.eval(ctx, si, si.to_local(ds.d), ok)
+        result += dr.select(ok, f * weight, 0.0)
+    return result
+
+
+def sampled_lights(scene: mi.Scene, lights: EmitterSet, si, bsdf, ctx, emitter_samples: int,
+                   bsdf_samples: int, emitter_point, bsdf_point, active) -> mi.Spectrum:
+    """Light reflected from the emitters of ``lights`` (lobes of ``ctx``):
     ``emitter_samples`` light samples with shadow rays and ``bsdf_samples``
-    BSDF samples that may hit an emitter (or the environment), weighted by the
-    power heuristic; with one of the counts at zero the other strategy has
-    weight one.  Emission *at* ``si`` itself is not included.
-    """
-    ctx = mi.BSDFContext()
-    bsdf = si.bsdf()
-    active = mi.Bool(active) & si.is_valid()
+    BSDF samples counting the members they hit, weighted by the power
+    heuristic; with one count at zero the other strategy has weight one.
+
+    ``emitter_point(j)`` gives the 2D point of light sample ``j``,
+    ``bsdf_point(j)`` the (1D, 2D) point of BSDF sample ``j``: pure
+    functions of ``j`` (the estimator's loops do not carry a sampler's
+    state through them).  A strategy
+    with no samples is not traced at all (a symbolic loop of zero
+    iterations still costs its tracing on every call)."""
+    if not lights:
+        return mi.Spectrum(0.0)
+    if not lights.hittable:
+        bsdf_samples = 0
+    return _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
+                           emitter_point, bsdf_point, active)
+
+
+@dr.syntax
+def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
+                    emitter_point, bsdf_point, active):
     result = mi.Spectrum(0.0)
     n_e = mi.Float(emitter_samples)
     n_b = mi.Float(bsdf_samples)
 
     # ---------------------- Emitter sampling ----------------------
-    # (A strategy with no samples is not traced at all: a symbolic loop of
-    # zero iterations still costs its tracing on every call.)
     if emitter_samples > 0:
         i = mi.UInt32(0)
         while i < emitter_samples:
-            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(active), True,
-                                                           active)
+            ds, em_weight = lights.sample(scene, si, emitter_point(i), active)
             wo = si.to_local(ds.d)
             f, bsdf_pdf = bsdf.eval_pdf(ctx, si, wo, active & (ds.pdf != 0))
             mis = dr.select(ds.delta, 1.0, _power_heuristic(n_e * ds.pdf, n_b * bsdf_pdf))
@@ -53,39 +93,96 @@ def reflected_direct(scene: mi.Scene, sampler: mi.Sampler, si: mi.SurfaceInterac
     if bsdf_samples > 0:
         j = mi.UInt32(0)
         while j < bsdf_samples:
-            bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active),
-                                          sampler.next_2d(active), active)
-            ray = si.spawn_ray(si.to_world(bs.wo))
-            si_em = scene.ray_intersect(ray, active & (bs.pdf > 0))
-            Le = si_em.emitter(scene).eval(si_em, active & (bs.pdf > 0))
+            u1, u2 = bsdf_point(j)
+            bs, bsdf_weight = bsdf.sample(ctx, si, u1, u2, active)
+            ok = active & (bs.pdf > 0)
+            si_em = scene.ray_intersect(si.spawn_ray(si.to_world(bs.wo)), ok)
+            emitter = si_em.emitter(scene, ok)
+            ok &= lights.contains(emitter)
+            Le = emitter.eval(si_em, ok)
             delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             ds = mi.DirectionSample3f(scene, si_em, si)
-            em_pdf = scene.pdf_emitter_direction(si, ds, active & ~delta)
+            em_pdf = lights.pdf(si, ds, ok & ~delta)
             mis = dr.select(delta, 1.0, _power_heuristic(n_b * bs.pdf, n_e * em_pdf))
-            result += dr.select(active & (bs.pdf > 0), bsdf_weight * Le * mis, 0.0) / n_b
+            result += dr.select(ok, bsdf_weight * Le * mis, 0.0) / n_b
             j += 1
 
     return result
 
 
-def only_delta_emitters(scene: mi.Scene) -> bool:
-    """Whether every emitter is a point or directional light (a BSDF sample
-    then never reaches one, and emitter sampling alone is exact)."""
-    delta = mi.EmitterFlags.DeltaPosition | mi.EmitterFlags.DeltaDirection
-    return all(mi.has_flag(e.flags(), delta) for e in scene.emitters())
-
-
-def direct_image(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vector3f,
-                 emitter_samples: int, bsdf_samples: int) -> mi.Spectrum:
-    """Direct light reflected towards the camera along the G-buffer's rays.
+def image_direct(scene: mi.Scene, routing: LightRouting, strata: PixelStrata, gb,
+                 emitter_samples: int, bsdf_samples: int, transmissive: bool) -> mi.Spectrum:
+    """Direct light reflected towards the camera along the G-buffer's rays:
+    exact delta lights and the sampled emitters for every lobe.  The cached
+    emitters' light is left to the records, except at surfaces whose lobes
+    no record serves: where ``transmissive`` (the scene has BSDFs with
+    transmission lobes, which get neither records nor traced reflection),
+    their samples estimate the cached emitters too, for every lobe but the
+    diffuse reflection that irradiance records serve (``gb.valid``).
 
     The camera rays are cast again here: that is cheaper than keeping full
     surface interactions (textures, frames, BSDF pointers) of every sample
     alive between the stages.
     """
-    ray = mi.Ray3f(o, d)
+    ray = mi.Ray3f(gb.o, gb.d)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
-    return reflected_direct(scene, sampler, si, emitter_samples, bsdf_samples, si.is_valid())
+    active = si.is_valid()
+    bsdf = si.bsdf()
+    ctx = mi.BSDFContext()
+
+    def emitter_point(group):
+        return lambda j: mi.Point2f(*strata.point(j, max(emitter_samples, 1), group, 2))
+
+    def bsdf_point(group):
+        def point(j):
+            u = strata.point(j, max(bsdf_samples, 1), group, 3)
+            return u[0], mi.Point2f(u[1], u[2])
+        return point
+
+    result = exact_lights(scene, routing.exact, si, bsdf, ctx, active)
+    result += sampled_lights(scene, routing.sampled, si, bsdf, ctx, emitter_samples,
+                             bsdf_samples, emitter_point(st.EMITTER), bsdf_point(st.BSDF), active)
+    if transmissive and routing.cached:
+        unserved = active & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Transmission)
+        no_diffuse = mi.BSDFContext(mi.TransportMode.Radiance,
+                                    mi.BSDFFlags.All & ~mi.BSDFFlags.DiffuseReflection)
+        for group, (lobes, where) in enumerate(((no_diffuse, unserved & gb.valid),
+                                                (ctx, unserved & ~gb.valid))):
+            result += sampled_lights(scene, routing.cached, si, bsdf, lobes, emitter_samples,
+                                     bsdf_samples, emitter_point(st.EMITTER_T + 2 * group),
+                                     bsdf_point(st.BSDF_T + 2 * group), where)
+    return result
+
+
+def hit_direct(scene: mi.Scene, routing: LightRouting, sampler: mi.Sampler, si,
+               active) -> mi.Spectrum:
+    """Next-event estimate at a record's hemisphere hit: the light reflected
+    there from every delta light (exact) and one sample of the other
+    emitters (the last vertex of the path: nothing is cached beyond it).
+    Emission *at* ``si`` itself is not included."""
+    bsdf = si.bsdf()
+    ctx = mi.BSDFContext()
+    result = exact_lights(scene, routing.exact, si, bsdf, ctx, active)
+    # (Drawn outside the estimator's loop, which would not carry the
+    # sampler's state)
+    u = sampler.next_2d(active)
+    result += sampled_lights(scene, routing.at_hits, si, bsdf, ctx, 1, 0, lambda j: u, None,
+                             active)
+    return result
+
+
+def hit_rays(routing: LightRouting) -> int:
+    """Shadow rays :func:`hit_direct` casts per hit."""
+    return len(routing.exact) + (1 if routing.at_hits else 0)
+
+
+def direct_rays(routing: LightRouting, emitter_samples: int, bsdf_samples: int) -> int:
+    """Rays the image's direct light casts per sample (a transmission
+    lobe's extra estimate not counted)."""
+    n = len(routing.exact)
+    if routing.sampled:
+        n += emitter_samples + (bsdf_samples if routing.sampled.hittable else 0)
+    return n
 
 
 GLOSSY_OR_SPECULAR = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DeltaReflection
@@ -97,7 +194,9 @@ def traced_reflection(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi
     """Indirect light reflected by the glossy and specular lobes along the
     camera rays, where ``active``: ``samples`` BSDF samples of those lobes
     only, each ray's incident radiance given by ``incident(sampler, ray,
-    active)`` (which excludes emission at its hit: direct light has it)."""
+    active)`` (which excludes the emission that direct light has at its
+    hit, and includes the cached emitters': see
+    :meth:`mi_splat.lights.LightRouting.cached_emission`)."""
     ray = mi.Ray3f(o, d)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
     active = mi.Bool(active) & si.is_valid()

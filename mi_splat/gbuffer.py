@@ -13,6 +13,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .soa import SoA
+from .strata import PIXEL
 
 NONE = 0xFFFFFFFF   # material index of samples with no cached glossy lobe
 
@@ -93,19 +94,28 @@ class GBuffer(SoA):
 
 
 def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
-          hide_emitters: bool = False, centered: bool = False, materials=None) -> GBuffer:
+          hide_emitters: bool = False, centered: bool = False, materials=None,
+          strata=None) -> GBuffer:
     """Cast one camera ray per sample of ``grid`` and record what it hits.
 
     With ``centered`` every sample sits at its pixel centre (used by
-    ``RadianceCacheSplatIntegrator.splat``); otherwise it is jittered with
-    ``sampler``.  ``materials`` (:class:`mi_splat.brdf.GlossyMaterials`)
-    marks glossy samples; without it no sample is glossy.
+    ``RadianceCacheSplatIntegrator.splat``); otherwise it is placed by
+    ``strata`` (:class:`mi_splat.strata.PixelStrata`: the samples of a pixel
+    stratified over it, so that edges anti-alias faster than 1/N), or
+    jittered with ``sampler``.  ``materials``
+    (:class:`mi_splat.brdf.GlossyMaterials`) marks glossy samples; without
+    it no sample is glossy.
     """
     film = sensor.film()
     idx = dr.arange(mi.UInt32, grid.count)
     x, y = grid.pixel_of(idx)
     pixel = mi.Point2f(mi.Float(x), mi.Float(y)) + mi.ScalarVector2f(grid.origin)
-    offset = mi.Vector2f(0.5) if centered else sampler.next_2d()
+    if centered:
+        offset = mi.Vector2f(0.5)
+    elif strata is not None:
+        offset = mi.Vector2f(*strata.point(0, 1, PIXEL, 2))
+    else:
+        offset = sampler.next_2d()
     pos_f = pixel + offset
 
     # Sensor sample space spans the crop window (as in Mitsuba's sample_rays)

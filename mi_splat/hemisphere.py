@@ -5,9 +5,11 @@ cells of equal projected solid angle (Ward and Heckbert 1992): cell (j, k)
 spans ``sin^2(theta) in [j/M, (j+1)/M]`` and ``phi in [2 pi k/N, 2 pi (k+1)/N]``,
 and one jittered, cosine-distributed ray is cast in each.  The radiance a
 sample brings is the *direct* light reflected at its hit point (next-event
-estimation): the record then holds first-bounce indirect irradiance.  Neither
-the hit's own emission nor the environment seen by escaping rays is counted:
-direct lighting already accounts for both.
+estimation): the record then holds first-bounce indirect irradiance.  The
+emission of *cached* emitters seen by a sample (the environment where it
+escapes, see :mod:`mi_splat.lights`) is added: the direct-light stage leaves
+those emitters to the records.  Other emission at the hit is not counted:
+direct lighting accounts for it.
 
 From the same samples come the harmonic-mean distance ``R_k`` and the
 rotational and translational gradients (Ward and Heckbert 1992), so that
@@ -26,10 +28,11 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
-from .direct import reflected_direct
 import numpy as np
 
 from . import hsh
+from .direct import hit_direct, hit_rays
+from .lights import LightRouting
 from .records import RadianceRecordSet, RecordSet
 
 
@@ -80,18 +83,23 @@ def _outer(color: mi.Color3f, v: mi.Vector3f) -> mi.Matrix3f:
                        color[2] * v.x, color[2] * v.y, color[2] * v.z)
 
 
-def incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, active=True):
-    """Radiance arriving along ``ray`` *excluding* emission at its hit (see
-    :func:`_incident_radiance`); zero where ``active`` is false."""
+def incident_radiance(scene, routing, sampler, ray, extra_bounces, path_integrator,
+                      active=True):
+    """Radiance arriving along ``ray`` *excluding* the emission at its hit
+    that direct light counts (see :func:`_incident_radiance`); zero where
+    ``active`` is false."""
     ray = mi.Ray3f(ray)
-    L, _, _ = _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, active)
+    L, _, _ = _incident_radiance(scene, routing, sampler, ray, extra_bounces, path_integrator,
+                                 active)
     return L
 
 
-def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, active=True):
-    """Radiance arriving along hemisphere rays, *excluding* emission at the hit.
-
-    First bounce: direct light reflected at the hit (NEE).  With
+def _incident_radiance(scene, routing, sampler, ray, extra_bounces, path_integrator,
+                       active=True):
+    """Radiance arriving along hemisphere rays: the emission of the cached
+    emitters seen along them (``routing``, :mod:`mi_splat.lights`), and the
+    direct light reflected at the hit (NEE: exact delta lights, one sample of
+    the others); never the emission of the hit's own non-cached emitter.  With
     ``extra_bounces > 0`` the light reflected after further bounces is added:
     a BSDF-sampled ray leaves the hit, Mitsuba's ``path`` integrator gives the
     radiance along it, and the emission at its first vertex (light the NEE
@@ -99,7 +107,8 @@ def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, acti
     """
     si = scene.ray_intersect(ray, active)
     hit = si.is_valid()
-    L = reflected_direct(scene, sampler, si, 1, 0, hit)
+    L = hit_direct(scene, routing, sampler, si, hit)
+    L += routing.cached_emission(scene, si, active)
     if extra_bounces > 0:
         bsdf = si.bsdf(ray)
         bs, weight = bsdf.sample(mi.BSDFContext(), si, sampler.next_1d(hit),
@@ -114,25 +123,29 @@ def _incident_radiance(scene, sampler, ray, extra_bounces, path_integrator, acti
 
 
 def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
-                    seed: int, path_integrator=None):
+                    seed: int, path_integrator=None, routing: LightRouting | None = None):
     """Compute one irradiance record per entry of ``points``.
 
     Returns ``(RecordSet, rays)`` where ``rays`` counts the rays cast
     (hemisphere rays plus shadow rays of the hits, plus path rays of extra
     bounces as a lower bound).  ``seed`` must differ between calls that
-    should be independent.
+    should be independent.  ``routing`` says which emitters the records
+    gather (default: ``LightRouting(scene)``, the plugin's ``'auto'``).
     """
+    routing = routing or LightRouting(scene)
     return _chunked(points, settings, RecordSet, lambda sub, c: _compute_chunk(
-        scene, sub, settings, seed * 7919 + c, path_integrator))
+        scene, routing, sub, settings, seed * 7919 + c, path_integrator))
 
 
 def compute_radiance_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
-                             order: int, accuracy: float, seed: int, path_integrator=None):
+                             order: int, accuracy: float, seed: int, path_integrator=None,
+                             routing: LightRouting | None = None):
     """Compute one radiance record (HSH order ``order``) per entry of
     ``points``; ``accuracy`` is the radiance accuracy (for the radius clamp).
     Returns ``(RadianceRecordSet, rays)``."""
+    routing = routing or LightRouting(scene)
     return _chunked(points, settings, RadianceRecordSet, lambda sub, c: _radiance_chunk(
-        scene, sub, settings, order, accuracy, seed * 7919 + c, path_integrator))
+        scene, routing, sub, settings, order, accuracy, seed * 7919 + c, path_integrator))
 
 
 def _chunked(points, settings, kind, compute):
@@ -167,7 +180,7 @@ def _cell_direction(j, k, u, M, N):
     return sin_t, cos_t, sin_p, cos_p
 
 
-def _trace(scene, points, settings, seed, jitter, path_integrator, uniform=False):
+def _trace(scene, routing, points, settings, seed, jitter, path_integrator, uniform=False):
     """Cast the stratified hemisphere rays of a chunk of records.
 
     Sample (record, j, k) lives at lane ``record * S + j * N + k``; ``jitter``
@@ -197,12 +210,12 @@ def _trace(scene, points, settings, seed, jitter, path_integrator, uniform=False
         sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
     d = frame.to_world(mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t))
 
-    L, r, hit = _incident_radiance(scene, sampler, it.spawn_ray(d),
+    L, r, hit = _incident_radiance(scene, routing, sampler, it.spawn_ray(d),
                                    settings.extra_bounces, path_integrator)
     L = mi.Color3f(L)
     dr.eval(L, r)
     hits = int(dr.count(dr.isfinite(r))[0])   # (r is evaluated; hit is not)
-    return L, r, K * S + hits * (1 + settings.extra_bounces)
+    return L, r, K * S + hits * (hit_rays(routing) + settings.extra_bounces)
 
 
 def _clamp_radius(R, points, settings, accuracy):
@@ -211,11 +224,11 @@ def _clamp_radius(R, points, settings, accuracy):
                    settings.max_radius * points.footprint / accuracy)
 
 
-def _compute_chunk(scene, points, settings, seed, path_integrator):
+def _compute_chunk(scene, routing, points, settings, seed, path_integrator):
     M, N = settings.strat.M, settings.strat.N
     S = M * N
     seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
-    L, r, rays = _trace(scene, points, settings, seed,
+    L, r, rays = _trace(scene, routing, points, settings, seed,
                         lambda lane, cell: _jitter(lane, seed_u), path_integrator)
 
     sums = _reduce_columns(points, L, r, M, N, seed_u)
@@ -313,7 +326,7 @@ def _reduce_columns(points, L, r, M, N, seed_u):
 #                 Radiance records: HSH projection and gradients
 # ----------------------------------------------------------------------------
 
-def _radiance_chunk(scene, points, settings, order, accuracy, seed, path_integrator):
+def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, path_integrator):
     """Radiance records of a chunk (Krivanek et al. 2005).
 
     The M x N cells have equal solid angle (uniform, not cosine-distributed
@@ -344,7 +357,7 @@ def _radiance_chunk(scene, points, settings, order, accuracy, seed, path_integra
     rng = np.random.default_rng(seed & 0x7FFFFFFF)
     u = rng.random((S, 2)).astype(np.float32)           # one jitter pattern per chunk
     ux, uy = mi.Float(u[:, 0]), mi.Float(u[:, 1])
-    L, r, rays = _trace(scene, points, settings, seed,
+    L, r, rays = _trace(scene, routing, points, settings, seed,
                         lambda lane, cell: mi.Point2f(dr.gather(mi.Float, ux, cell),
                                                       dr.gather(mi.Float, uy, cell)),
                         path_integrator, uniform=True)

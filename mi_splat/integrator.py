@@ -10,9 +10,11 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import direct, gbuffer, hemisphere, hsh, placement, radiance_splat, splat
+from . import direct, gbuffer, hemisphere, hsh, lights, placement, radiance_splat, splat
 from .brdf import GlossyMaterials
 from .gbuffer import SampleGrid
+from .lights import LightRouting
+from .strata import PixelStrata
 from .records import RadianceCache, RadianceRecordSet, RecordCache
 
 VARIANT = mi.variant()   # the variant this module's class was defined for
@@ -64,14 +66,27 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
        - Extrapolate records with their rotational and translational
          gradients (Eq. 8). (Default: |true|)
 
+     * - direct_light
+       - |string|
+       - How each emitter's light is estimated (:mod:`mi_splat.lights`;
+         ``stats['lights']`` says where each went). ``'auto'``: delta
+         lights (point, spot, directional) evaluated exactly, one shadow ray
+         per light and sample (above 8 of them: sampled); environment
+         emitters through the cache (escaping record rays gather them);
+         area lights sampled with MIS, stratified across each pixel's
+         samples. ``'exact'``: as ``'auto'`` but environments sampled too;
+         ``'sample'``: every emitter sampled, as in Mitsuba's ``direct``;
+         ``'cache'``: as ``'auto'``, and area lights through the cache too.
+         (Default: ``'auto'``)
+
      * - emitter_samples
        - |int|
-       - Direct-light emitter samples per pixel sample, as in Mitsuba's
-         ``direct`` integrator. (Default: 1)
+       - Light samples per pixel sample for the sampled emitters, as in
+         Mitsuba's ``direct`` integrator. (Default: 1)
 
      * - bsdf_samples
        - |int|
-       - Direct-light BSDF samples per pixel sample. (Default: 1)
+       - BSDF samples per pixel sample for the sampled emitters. (Default: 1)
 
      * - hide_emitters
        - |bool|
@@ -177,6 +192,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         if self.emitter_samples + self.bsdf_samples == 0:
             raise ValueError("radiance_cache_splat: 'emitter_samples' and 'bsdf_samples' "
                              "cannot both be 0")
+        self.direct_light = _choice(props, 'direct_light', 'auto', lights.MODES)
         self.hide_emitters = _flag(props, 'hide_emitters', False)
         self.max_records = _number(props, 'max_records', 500_000, int, lo=1)
         self.max_passes = _number(props, 'max_passes', 64, int, lo=1)
@@ -204,11 +220,13 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.cache = RecordCache()
         self.radiance_cache = RadianceCache()
         self.materials = None
+        self.routing = None
+        self._transmissive = False
         self.stats = {}
         self._scene_key, self._scene_shapes = None, []
 
     PARAMETERS = ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
-                  'gradients', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
+                  'gradients', 'direct_light', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
                   'max_records', 'max_passes', 'placement', 'weighting', 'radiance_accuracy',
                   'hsh_order', 'max_hsh_order', 'trace_samples')
 
@@ -318,9 +336,12 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         cached, cached_r = len(self.cache), len(self.radiance_cache)
         glossy = self._radiance_enabled
 
+        # Stratified sub-pixel positions and light samples, per render seed
+        strata = PixelStrata(dr.arange(mi.UInt32, grid.count), grid.spp,
+                             (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF)
         with timer('gbuffer'):                                        # Step 1
             gb = gbuffer.build(scene, sensor, sampler, grid, self.hide_emitters,
-                               materials=self.materials if glossy else None)
+                               materials=self.materials if glossy else None, strata=strata)
         buffer = self._splat_buffer(grid.count)
         r_buffer = self._splat_buffer(grid.count, self.radiance_accuracy)
         work = {'pairs': 0, 'candidates': 0, 'flat': 0, 'tilted': 0}
@@ -368,13 +389,14 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         placed_i, placed_r = placed + [none] * (2 - len(placed))
 
         with timer('direct'):
-            Ld = self._direct(scene, sampler, gb)
+            Ld = self._direct(scene, strata, gb)
         with timer('traced'):
             Lt, traced_rays = self._traced(scene, sampler, gb)
         with timer('compose'):
             layers = _compose(gb, grid, buffer, r_buffer, Ld, Lt)    # normalise, combine
 
-        direct_rays = sum(self._direct_samples(scene)) if self.max_depth != 1 else 0
+        direct_rays = direct.direct_rays(self.routing, self.emitter_samples, self.bsdf_samples) \
+            if self.max_depth != 1 else 0
         uncovered = placed_i.uncovered + placed_r.uncovered
         served = sum(int(dr.count(k.valid)[0]) for k in kinds)
         self.stats = {
@@ -386,6 +408,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             'covered': 1.0 - uncovered / served if served else 1.0,
             'rays': grid.count * (1 + direct_rays) + placed_i.rays + placed_r.rays + traced_rays,
             'hemisphere_samples': self.strat.count, 'samples': grid.count,
+            'lights': self.routing.summary(),
             'splat_pairs': work['pairs'],
             'harmonics': {
                 'materials': self.materials.summary() if self.materials else [],
@@ -423,25 +446,21 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         Lt = direct.traced_reflection(
             scene, sampler, gb.o, gb.d, gb.traced, self.trace_samples,
             lambda s, ray, active: hemisphere.incident_radiance(
-                scene, s, ray, self.record_settings.extra_bounces, self._path, active))
+                scene, self.routing, s, ray, self.record_settings.extra_bounces, self._path,
+                active))
         dr.eval(Lt)
         return mi.Color3f(Lt), count * self.trace_samples * 2
 
-    def _direct(self, scene, sampler, gb):
+    def _direct(self, scene, strata, gb):
+        """Direct light at every sample, each emitter by its route; the
+        sampled emitters' samples stratified across each pixel's samples."""
         if self.max_depth == 1:
             return mi.Color3f(0.0)
-        Ld = mi.Color3f(direct.direct_image(scene, sampler, gb.o, gb.d,
-                                            *self._direct_samples(scene)))
+        Ld = mi.Color3f(direct.image_direct(scene, self.routing, strata, gb,
+                                            self.emitter_samples, self.bsdf_samples,
+                                            self._transmissive))
         dr.eval(Ld)
         return Ld
-
-    def _direct_samples(self, scene):
-        """Emitter and BSDF samples of direct light per pixel sample; none of
-        the BSDF kind where every light is a point or directional light (a
-        BSDF sample cannot hit one)."""
-        if self.emitter_samples > 0 and direct.only_delta_emitters(scene):
-            return self.emitter_samples, 0
-        return self.emitter_samples, self.bsdf_samples
 
     def _splat_buffer(self, count, accuracy=None):
         return splat.SplatBuffer(count, accuracy or self.accuracy,
@@ -460,7 +479,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _compute_records(self, scene, points, key):
         seed = hash(key) & 0x7FFFFFFF
         records, rays = hemisphere.compute_records(
-            scene, points, self.record_settings, seed=seed, path_integrator=self._path)
+            scene, points, self.record_settings, seed=seed, path_integrator=self._path,
+            routing=self.routing)
         if not self.gradients:
             records.grad_r = dr.zeros(mi.Matrix3f, len(records))
             records.grad_t = dr.zeros(mi.Matrix3f, len(records))
@@ -469,7 +489,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _compute_radiance_records(self, scene, points, key):
         records, rays = hemisphere.compute_radiance_records(
             scene, points, self.record_settings, self.materials.order, self.radiance_accuracy,
-            seed=hash(key) & 0x7FFFFFFF, path_integrator=self._path)
+            seed=hash(key) & 0x7FFFFFFF, path_integrator=self._path, routing=self.routing)
         if not self.gradients:
             records.grad_s = dr.zeros(mi.Float, dr.width(records.grad_s))
             records.grad_t = dr.zeros(mi.Float, dr.width(records.grad_t))
@@ -513,6 +533,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         if key != self._scene_key or self.materials is None:
             # The glossy BSDFs of the scene, their HSH orders and BRDF tables
             self.materials = GlossyMaterials.of(scene, self.hsh_order, self.max_hsh_order)
+            # Where each emitter's light goes (exact, sampled, cached)
+            self.routing = LightRouting(scene, self.direct_light, self._indirect_enabled)
+            self._transmissive = any(
+                mi.has_flag(s.bsdf().flags(), mi.BSDFFlags.Transmission)
+                for s in shapes if s.bsdf() is not None)
         self._scene_key, self._scene_shapes = key, shapes
 
     def splat(self, cache: RecordCache, scene: mi.Scene, sensor=0) -> mi.TensorXf:

@@ -1,10 +1,16 @@
-"""Converged ``path`` references, cached on disk.
+"""Converged ``path`` references, cached on disk, with their own noise.
 
 A reference is Mitsuba's ``path`` integrator (``max_depth=3``: direct light
-plus the first indirect bounce, the paper's setting) rendered in independent
-passes and averaged.  It is stored as an EXR file whose name is a hash of the
-scene file's contents, the resolution and the settings, so sweeps, tests and
-benchmarks reuse it.
+plus the first indirect bounce, the paper's setting) rendered as two
+independent halves of ``spp / 2`` samples each.  Their mean is the
+reference image; their difference measures the reference's own noise
+(:meth:`Reference.noise`), which every error scored against it contains:
+``E[relMSE(img, ref)] = relMSE(img, truth) + noise`` for an image
+independent of the reference.
+
+The halves are stored as EXR files whose names hash the scene file (without
+its ``<integrator>`` element, which a path reference does not use), the
+resolution and the settings, so sweeps, tests and benchmarks reuse them.
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ import hashlib
 import json
 import os
 import pathlib
+import re
+from dataclasses import dataclass
 
 import mitsuba as mi
 import numpy as np
@@ -46,26 +54,73 @@ def render_path(scene, spp: int, max_depth: int = 3, pass_spp: int = 256, seed: 
     return (acc / spp).astype(np.float32)
 
 
+def noise_relmse(a, b, eps: float = 1e-2) -> float:
+    """relMSE that the noise of ``(a + b) / 2`` adds to any error scored
+    against it, for two independent estimates ``a`` and ``b`` of equal
+    variance: ``Var[(a + b) / 2] = E[(a - b)^2] / 4`` per pixel, over the
+    same denominator as :func:`mi_splat.evaluation.metrics.relmse`."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    mean = 0.5 * (a + b)
+    return float(np.mean(0.25 * (a - b) ** 2 / (mean ** 2 + eps)))
+
+
+@dataclass
+class Reference:
+    """A converged ``path`` image as two independent halves."""
+    half_a: np.ndarray
+    half_b: np.ndarray
+    spp: int
+
+    @property
+    def image(self) -> np.ndarray:
+        return (0.5 * (self.half_a.astype(np.float64) + self.half_b)).astype(np.float32)
+
+    def noise(self) -> float:
+        """The reference's own noise as relMSE (see :func:`noise_relmse`)."""
+        return noise_relmse(self.half_a, self.half_b)
+
+
+def scene_text_key(scene_file) -> bytes:
+    """The scene file's bytes without its ``<integrator>`` element (a path
+    reference does not depend on the integrator the scene names)."""
+    text = pathlib.Path(scene_file).read_text()
+    text = re.sub(r'<integrator\b.*?(</integrator>|/>)', '', text, flags=re.S)
+    return text.encode()
+
+
 def reference_key(scene_file, res: int, spp: int, max_depth: int) -> str:
-    text = pathlib.Path(scene_file).read_bytes()
     meta = json.dumps({'res': res, 'spp': spp, 'max_depth': max_depth,
                        'mitsuba': mi.__version__, 'variant': mi.variant().split('_')[-1]})
-    return hashlib.sha1(text + meta.encode()).hexdigest()[:16]
+    return hashlib.sha1(scene_text_key(scene_file) + meta.encode()).hexdigest()[:16]
+
+
+def reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3, cache_dir=None,
+              show_progress: bool = True) -> Reference:
+    """The reference of ``scene_file`` at ``res`` (two halves of ``spp / 2``
+    samples), rendered once and cached."""
+    cache_dir = pathlib.Path(cache_dir or DEFAULT_DIR)
+    stem = pathlib.Path(scene_file).stem
+    base = f'{stem}_{res}_path{max_depth}_{spp}spp_' \
+           f'{reference_key(scene_file, res, spp, max_depth)}'
+    paths = [cache_dir / f'{base}_{h}.exr' for h in 'ab']
+    halves = []
+    scene = None
+    for i, path in enumerate(paths):
+        if path.exists():
+            halves.append(np.array(mi.Bitmap(str(path)), dtype=np.float32))
+            continue
+        scene = scene or load_scene(scene_file, res)
+        img = render_path(scene, max(1, spp // 2), max_depth, seed=1 + i,
+                          show_progress=show_progress)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix('.tmp.exr')
+        mi.Bitmap(img).write(str(tmp))
+        os.replace(tmp, path)
+        halves.append(img)
+    return Reference(halves[0], halves[1], spp)
 
 
 def cached_reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3,
                      cache_dir=None, show_progress: bool = True) -> np.ndarray:
-    """The reference of ``scene_file`` at ``res``, rendered once and cached."""
-    cache_dir = pathlib.Path(cache_dir or DEFAULT_DIR)
-    stem = pathlib.Path(scene_file).stem
-    path = cache_dir / f'{stem}_{res}_path{max_depth}_{spp}spp_' \
-                       f'{reference_key(scene_file, res, spp, max_depth)}.exr'
-    if path.exists():
-        return np.array(mi.Bitmap(str(path)), dtype=np.float32)
-    scene = load_scene(scene_file, res)
-    img = render_path(scene, spp, max_depth, show_progress=show_progress)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix('.tmp.exr')
-    mi.Bitmap(img).write(str(tmp))
-    os.replace(tmp, path)
-    return img
+    """The reference image of ``scene_file`` at ``res`` (see :func:`reference`)."""
+    return reference(scene_file, res, spp, max_depth, cache_dir, show_progress).image

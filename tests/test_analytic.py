@@ -41,24 +41,3 @@ def test_closed_sphere(max_depth, expected):
         E_expected = np.pi * RHO * LE * (1 + (RHO if max_depth == 4 else 0))
         assert abs(rec['E'].mean() - E_expected) < 0.02 * E_expected
         assert np.abs(rec['E'] - E_expected).max() < 0.1 * E_expected
-
-
-def test_plane_under_uniform_sky():
-    """A diffuse plane under a uniform sky of radiance 1 reflects rho: its
-    records are black, since every hemisphere ray escapes and the sky is
-    direct light, already counted once."""
-    scene = mi.load_dict({
-        'type': 'scene',
-        'sky': {'type': 'constant', 'radiance': {'type': 'rgb', 'value': 1.0}},
-        'plane': {'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(1000),
-                  'bsdf': {'type': 'diffuse', 'reflectance': {'type': 'rgb', 'value': RHO}}},
-        'sensor': {'type': 'perspective', 'fov': 40,
-                   'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 2],
-                                                              target=[0, 0, 0], up=[0, 1, 0]),
-                   'film': {'type': 'hdrfilm', 'width': 16, 'height': 16,
-                            'rfilter': {'type': 'box'}}}})
-    integ = splat_integrator(emitter_samples=32, hemisphere_samples=128)
-    img = np.array(mi.render(scene, integrator=integ, spp=32))
-    assert np.all(integ.cache.to_numpy()['E'] == 0)
-    assert len(integ.cache) > 0
-    assert abs(img.mean() - RHO) < 0.01 * RHO

@@ -13,7 +13,7 @@ BAD = [
     ('hemisphere_samples', 0), ('hemisphere_samples', 4), ('min_radius', 0.0),
     ('min_radius', -1.0), ('max_radius', 1.0), ('emitter_samples', -1),
     ('bsdf_samples', -3), ('max_records', 0), ('max_passes', 0),
-    ('placement', 'random'), ('gradients', 'yes'),
+    ('placement', 'random'), ('gradients', 'yes'), ('direct_light', 'shadowmap'),
 ]
 
 

@@ -64,7 +64,7 @@ def test_docstring_has_parameter_table():
     doc = type(splat_integrator()).__doc__
     assert '.. pluginparameters::' in doc
     for name in ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
-                 'gradients', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
+                 'gradients', 'direct_light', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
                  'max_records', 'max_passes', 'placement'):
         assert f'* - {name}' in doc, name
 

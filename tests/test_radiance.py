@@ -175,7 +175,9 @@ def test_near_mirror_is_traced():
     records, and its glossy indirect light matches path tracing."""
     scene = glossy_sphere(16, exponent=3000.0)
     integ = splat_integrator(emitter_samples=4, hemisphere_samples=256, trace_samples=4)
-    layers = integ.render_layers(scene, spp=4)
+    # (16 spp: at 4 the direct light of so sharp a lobe varies by 2-4% from
+    # seed to seed)
+    layers = integ.render_layers(scene, spp=16)
     (m,) = integ.stats['harmonics']['materials']
     assert m['mode'] == 'traced' and integ.stats['radiance_records'] == 0
     assert np.all(np.isfinite(layers['rgb'])) and layers['rgb'].min() >= 0

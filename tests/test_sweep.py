@@ -52,5 +52,7 @@ def test_reference_command_caches(tmp_path):
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300,
                               env={**os.environ, **env})
         assert proc.returncode == 0, proc.stderr
-    cached = list((tmp_path / 'references').glob('cornell_box_16_path3_64spp_*.exr'))
-    assert len(cached) == 1 and (tmp_path / 'ref.exr').exists()
+    cached = sorted((tmp_path / 'references').glob('cornell_box_16_path3_64spp_*.exr'))
+    # two independent halves, rendered once and reused by the second run
+    assert [p.name[-6:] for p in cached] == ['_a.exr', '_b.exr']
+    assert (tmp_path / 'ref.exr').exists()

@@ -1,0 +1,55 @@
+"""Stratified sample points across the samples of a pixel.
+
+Mitsuba's default ``independent`` sampler draws every sample of a pixel on
+its own; the error of an estimate over a pixel's ``spp`` samples then falls
+as 1/N.  The sub-pixel positions of the G-buffer (anti-aliasing) and the
+light samples of the direct-light stage use :class:`PixelStrata` instead,
+so that a pixel's samples cover their domain evenly and the error of smooth
+integrands, penumbrae and edges falls faster.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+
+# Groups of dimensions (each takes up to four coordinates)
+PIXEL, EMITTER, BSDF, EMITTER_T, BSDF_T = 0, 1, 2, 3, 4   # EMITTER_T + 2 k: transmission
+
+# Fixed-point multipliers of the R_d sequences (Roberts 2018): the inverse
+# powers of the generalised golden ratio phi_d (x^(d+1) = x + 1), times 2^32
+_R2 = (3242174889, 2447445414)                  # phi_2 = 1.324717957...
+_R3 = (3518319155, 2882110345, 2360945575)      # phi_3 = 1.220744084...
+
+
+class PixelStrata:
+    """Low-discrepancy sample points shared by the samples of a pixel.
+
+    Sample ``s`` of a pixel with ``spp`` samples takes, for its ``j``-th of
+    ``per_sample`` estimates, point ``m = s * per_sample + j`` of an R_d
+    sequence (``frac(m alpha)``), rotated by a per-pixel random shift
+    (Cranley-Patterson): the ``spp * per_sample`` points of a pixel are
+    stratified in every dimension whatever their number, and pixels are
+    independent.  Arithmetic is in 32-bit fixed point (exact modulo 1).
+    """
+
+    def __init__(self, lane: mi.UInt32, spp: int, seed: int):
+        self.spp = spp
+        self.pixel = lane // spp if spp > 1 else lane
+        self.sample = lane - self.pixel * spp
+        self.seed = dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF)
+
+    def _shift(self, dim: int) -> mi.UInt32:
+        return mi.sample_tea_32(self.pixel, self.seed ^ ((0x9E3779B9 * (dim + 1)) & 0xFFFFFFFF))[0]
+
+    def point(self, j, per_sample: int, dim: int, size: int):
+        """``size`` (2 or 3) coordinates in [0, 1) of estimate ``j`` (of
+        ``per_sample`` per image sample) in the group of dimensions ``dim``."""
+        m = self.sample * per_sample + mi.UInt32(j)
+        alphas = _R2 if size == 2 else _R3
+        coords = []
+        for a, alpha in enumerate(alphas):
+            bits = m * alpha + self._shift(dim * 4 + a)          # wraps modulo 2^32
+            coords.append(mi.Float(bits >> 8) * (1.0 / (1 << 24)))
+        return coords
