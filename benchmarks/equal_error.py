@@ -5,12 +5,14 @@
 Renders ``scenes/<scene>.xml`` with ``radiance_cache_splat`` (warm: the first
 render compiles the kernels and is reported apart; then the median of
 ``--runs`` renders, each from an empty cache) and prints the time per stage,
-records, rays cast and rays per second.  It then renders Mitsuba's ``path``
+records, rays cast and rays per second, and the render's error budget
+(:mod:`mi_splat.evaluation.budget`).  It then renders Mitsuba's ``path``
 (``max_depth=3``) at increasing sample counts, times each warm, scores both
-against a converged ``path`` reference (cached on disk, see
-``mi_splat.reference``) and interpolates, on path's log-log error/time curve,
-the time path needs to reach the splat image's relMSE.  Results go to stdout
-and to ``benchmarks/results/<scene>_<res>_a<accuracy>.json``.
+against a converged ``path`` reference (two cached halves, see
+``mi_splat.reference``), subtracts the reference's own noise from every
+relMSE, and interpolates, on path's log-log error/time curve, the time path
+needs to reach the splat image's error.  Results go to stdout and to
+``benchmarks/results/<scene>_<res>_a<accuracy>.json``.
 """
 
 from __future__ import annotations
@@ -45,10 +47,13 @@ def add_render_arguments(p):
     """The settings shared by this benchmark and table1.py."""
     p.add_argument('--res', type=int, default=1000)
     p.add_argument('--spp', type=int, default=4)
-    p.add_argument('--emitter-samples', type=int, default=16)
-    p.add_argument('--hemisphere-samples', type=int, default=1024)
+    p.add_argument('--emitter-samples', type=int, default=None,
+                   help='default: the scene\'s (or the plugin\'s)')
+    p.add_argument('--hemisphere-samples', type=int, default=None,
+                   help='default: the scene\'s (or the plugin\'s)')
     p.add_argument('--runs', type=int, default=3)
     p.add_argument('--ref-spp', type=int, default=2048)
+    p.add_argument('--no-budget', action='store_true', help='skip the error budget')
     p.add_argument('--path-spp', default='8,16,32,64,128,256')
     return p
 
@@ -65,15 +70,22 @@ def main(argv=None):
 
     mi.set_variant(args.variant)
     import mi_splat  # noqa: F401
+    from mi_splat.evaluation.budget import measure
     from mi_splat.evaluation.metrics import equal_error_time, relmse
     from mi_splat.evaluation.sweep import timed_render
-    from mi_splat.reference import cached_reference, load_scene
+    from mi_splat.reference import load_scene, reference
 
     scene_file = ROOT / 'scenes' / f'{args.scene}.xml'
     print(f'machine: {machine()}')
     print(f'reference: path max_depth=3, {args.ref_spp} spp (cached)', flush=True)
-    ref = cached_reference(scene_file, args.res, spp=args.ref_spp)
+    reference_pair = reference(scene_file, args.res, spp=args.ref_spp)
+    ref, noise = reference_pair.image, reference_pair.noise()
     scene = load_scene(scene_file, args.res)
+
+    def net(err):
+        """relMSE less the reference's noise (floored: a render cannot be
+        scored more finely than that)."""
+        return max(err - noise, 0.05 * noise)
 
     # ------------------------- radiance_cache_splat -------------------------
     glossy = {}
@@ -81,9 +93,13 @@ def main(argv=None):
         glossy['radiance_accuracy'] = args.radiance_accuracy
     if args.hsh_order is not None:
         glossy['hsh_order'] = args.hsh_order if args.hsh_order == 'auto' else int(args.hsh_order)
-    integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
-                          'emitter_samples': args.emitter_samples,
-                          'hemisphere_samples': args.hemisphere_samples, **glossy})
+    params = {'type': 'radiance_cache_splat', **scene.integrator().parameters(),
+              'accuracy': args.accuracy, **glossy}
+    if args.emitter_samples is not None:
+        params['emitter_samples'] = args.emitter_samples
+    if args.hemisphere_samples is not None:
+        params['hemisphere_samples'] = args.hemisphere_samples
+    integ = mi.load_dict(params)
     _, cold = timed_render(scene, integ, args.spp, seed=0)
     runs = []
     for i in range(args.runs):
@@ -95,12 +111,7 @@ def main(argv=None):
     stage = {k: statistics.median(r[2]['seconds'][k] for r in runs)
              for k in stats['seconds']}
 
-    # Direct-light share of the error: the same render with 4x the emitter samples
-    more = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
-                         'emitter_samples': 4 * args.emitter_samples,
-                         'hemisphere_samples': args.hemisphere_samples, **glossy})
-    img4, _ = timed_render(scene, more, args.spp, seed=7)
-    err4 = relmse(img4, ref)
+    budget = None if args.no_budget else measure(scene, params, reference_pair, args.spp, seed=7)
 
     # ------------------------------- path ------------------------------------
     path = mi.load_dict({'type': 'path', 'max_depth': 3})
@@ -109,18 +120,21 @@ def main(argv=None):
     for spp in [int(s) for s in args.path_spp.split(',')]:
         img, t = timed_render(scene, path, spp, seed=spp)
         curve.append((t, relmse(img, ref), spp))
-    t_equal = equal_error_time([(c[0], c[1]) for c in curve], err)
+    t_equal = equal_error_time([(c[0], net(c[1])) for c in curve], net(err))
 
     result = {
         'scene': args.scene, 'machine': machine(), 'res': args.res, 'accuracy': args.accuracy, 'spp': args.spp,
-        'emitter_samples': args.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
+        'emitter_samples': integ.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
         'first_render_s': cold, 'seconds': secs, 'stage_seconds': stage,
         'records': stats['records'], 'radiance_records': stats['radiance_records'],
         'harmonics': stats['harmonics'], **glossy,
         'passes': stats['passes'], 'rays': stats['rays'],
         'rays_per_s': stats['rays'] / secs, 'splat_pairs': stats['splat_pairs'],
-        'relmse': err, 'relmse_4x_emitter_samples': err4,
-        'path_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1]} for c in curve],
+        'lights': stats['lights'],
+        'relmse': err, 'reference_noise': noise, 'relmse_net': net(err),
+        'budget': budget.to_dict() if budget else None,
+        'path_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1], 'relmse_net': net(c[1])}
+                       for c in curve],
         'path_equal_error_s': t_equal, 'speedup': t_equal / secs,
     }
     tag = f'_ra{args.radiance_accuracy}' if args.radiance_accuracy is not None else ''
@@ -129,7 +143,7 @@ def main(argv=None):
     out.write_text(json.dumps(result, indent=2))
 
     print(f'\nradiance_cache_splat, {args.scene} {args.res}x{args.res}, a = {args.accuracy}, '
-          f'{args.spp} spp x {args.emitter_samples} emitter samples, '
+          f'{args.spp} spp x {integ.emitter_samples} emitter samples, '
           f'{stats["hemisphere_samples"]} rays per record')
     print(f'  first render (with kernel compilation): {cold:.2f} s')
     print(f'  warm render, median of {args.runs}:       {secs:.2f} s')
@@ -144,11 +158,16 @@ def main(argv=None):
               f'{h["coefficients"]} coefficients x RGB), pairs: {h["flat_pairs"] / 1e6:.2f} M '
               f'flat, {h["tilted_pairs"] / 1e6:.2f} M tilted; materials {h["materials"]}')
     print(f'  rays {stats["rays"] / 1e6:.1f} M, {stats["rays"] / secs / 1e6:.1f} M rays/s')
-    print(f'  relMSE {err:.2e} (with 4x emitter samples: {err4:.2e})')
+    print('  lights: ' + ', '.join(f"{l['emitter']} ({l['type']}) {l['route']}"
+                                   for l in stats['lights']))
+    print(f'  relMSE {err:.2e}; the reference\'s own noise {noise:.2e}; net {net(err):.2e}')
+    if budget:
+        print('  error budget (relMSE, measured by controlled re-renders):')
+        print('    ' + budget.table().replace('\n', '\n    '))
     print('\npath max_depth=3 (warm):')
     for t, e, spp in curve:
-        print(f'  {spp:5d} spp  {t:7.2f} s  relMSE {e:.2e}')
-    print(f'  time to reach relMSE {err:.2e}: {t_equal:.1f} s  ->  '
+        print(f'  {spp:5d} spp  {t:7.2f} s  relMSE {e:.2e}  net {net(e):.2e}')
+    print(f'  time to reach net relMSE {net(err):.2e}: {t_equal:.1f} s  ->  '
           f'equal-error speedup {t_equal / secs:.1f}x')
     print(f'\nwrote {out.relative_to(ROOT)}')
     return result

@@ -31,11 +31,13 @@ def main():
         if args.reuse and saved.exists():
             results[scene] = json.loads(saved.read_text())
             continue
+        optional = [(f'--{k.replace("_", "-")}', str(v)) for k, v in
+                    (('emitter_samples', args.emitter_samples),
+                     ('hemisphere_samples', args.hemisphere_samples)) if v is not None]
         results[scene] = equal_error([
             '--scene', scene, '--res', str(args.res), '--accuracy', str(paper['accuracy']),
-            '--spp', str(args.spp), '--emitter-samples', str(args.emitter_samples),
-            '--hemisphere-samples', str(args.hemisphere_samples), '--runs', str(args.runs), '--ref-spp', str(args.ref_spp),
-            '--path-spp', args.path_spp])
+            '--spp', str(args.spp), '--runs', str(args.runs), '--ref-spp', str(args.ref_spp),
+            '--path-spp', args.path_spp, *[x for pair in optional for x in pair]])
     rows = ['| | Sibenik | Sponza |', '|---|---|---|']
 
     def row(name, fn):
@@ -48,8 +50,12 @@ def main():
     for stage in ('gbuffer', 'pick', 'records', 'splat', 'direct'):
         row(f'{stage} (s)', lambda s, r, p, st=stage: f"{r['stage_seconds'][st]:.2f}")
     row('total, warm (s)', lambda s, r, p: f"{r['seconds']:.2f}")
-    row('relMSE', lambda s, r, p: f"{r['relmse']:.2e}")
-    row('`path` at equal relMSE (s)', lambda s, r, p: f"{r['path_equal_error_s']:.1f}")
+    row('relMSE (reference noise)',
+        lambda s, r, p: f"{r['relmse']:.2e} ({r['reference_noise']:.1e})")
+    row('error budget: direct / records / edges / interpolation', lambda s, r, p: ' / '.join(
+        f"{r['budget']['parts'][k]:.1e}" for k in ('direct', 'records', 'edges', 'interpolation'))
+        if r.get('budget') else '-')
+    row('`path` at equal (net) relMSE (s)', lambda s, r, p: f"{r['path_equal_error_s']:.1f}")
     row('speedup over `path`', lambda s, r, p: f"{r['speedup']:.1f}x")
     row('paper: Radiance (s)', lambda s, r, p: f"{p['radiance_s']}")
     row('paper: their renderer (s)', lambda s, r, p: f"{p['paper_s']}")

@@ -55,6 +55,16 @@ def _parser():
     ref.add_argument('--max-depth', type=int, default=3)
     ref.add_argument('-o', '--output', help='also write the reference to this EXR')
 
+    b = sub.add_parser('budget', help='split a render\'s error into measured parts (direct, '
+                                      'records, edges, interpolation, reference)')
+    b.add_argument('scene')
+    b.add_argument('--res', type=int, help='resolution, for scenes with a "res" parameter')
+    b.add_argument('--spp', type=int, help='samples per pixel (default: the scene\'s sampler)')
+    b.add_argument('--accuracy', type=float, help='accuracy a (default: the scene\'s)')
+    b.add_argument('--ref-spp', type=int, default=4096, help='samples of the path reference')
+    b.add_argument('--seed', type=int, default=1)
+    b.add_argument('--json', action='store_true', help='print the budget as JSON')
+
     sw = sub.add_parser('sweep', help='speed against accuracy: splat and path, CSV and chart')
     sw.add_argument('scene')
     sw.add_argument('--res', type=int, default=256)
@@ -65,6 +75,8 @@ def _parser():
     sw.add_argument('--emitter-samples', default='4,16')
     sw.add_argument('--path-spp', default='4,8,16,32,64,128,256')
     sw.add_argument('--ref-spp', type=int, default=2048)
+    sw.add_argument('--budget', action='store_true',
+                    help='also measure the error budget of every splat configuration')
     return p
 
 
@@ -82,7 +94,7 @@ def main(argv=None) -> int:
         return 2
     import mi_splat  # noqa: F401  (registers the plugin)
     return {'render': _render, 'reference': _reference, 'sweep': _sweep,
-            'walkthrough': _walkthrough}[args.command](args)
+            'walkthrough': _walkthrough, 'budget': _budget}[args.command](args)
 
 
 def _reference(args) -> int:
@@ -98,6 +110,26 @@ def _reference(args) -> int:
     return 0
 
 
+def _budget(args) -> int:
+    from .evaluation.budget import measure
+    from .reference import reference
+
+    scene, integrator = _scene_and_integrator(args, accuracy=args.accuracy)
+    spp = args.spp or scene.sensors()[0].sampler().sample_count()
+    res = args.res if args.res is not None else int(scene.sensors()[0].film().size()[0])
+    ref = reference(args.scene, res, spp=args.ref_spp, show_progress=not args.json)
+    budget = measure(scene, integrator.parameters(), ref, spp, seed=args.seed)
+    if args.json:
+        print(json.dumps({'total': budget.total, 'parts': budget.parts,
+                          'seconds': budget.seconds, 'steps': budget.steps,
+                          'info': budget.info}, indent=2))
+    else:
+        print(f'{args.scene} at {res}, {spp} spp, accuracy {integrator.accuracy}: '
+              f'{budget.info["records"]} records, {budget.seconds["render"]:.2f} s warm')
+        print(budget.table())
+    return 0
+
+
 def _sweep(args) -> int:
     from .evaluation import sweep
 
@@ -106,7 +138,8 @@ def _sweep(args) -> int:
         hemisphere_samples=_numbers(args.hemisphere_samples, int),
         splat_spp=_numbers(args.splat_spp, int),
         emitter_samples=_numbers(args.emitter_samples, int),
-        path_spp=_numbers(args.path_spp, int), reference_spp=args.ref_spp)
+        path_spp=_numbers(args.path_spp, int), reference_spp=args.ref_spp,
+        budget=args.budget)
     result = sweep.run_sweep(args.scene, args.res, config)
     out = pathlib.Path(args.out)
     stem = f'{pathlib.Path(args.scene).stem}_{args.res}'

@@ -55,11 +55,15 @@ class Stratification:
 @dataclass
 class RecordPoints:
     """Where records are to be computed: position, shading normal, geometric
-    normal (for ray offsets) and the pixel footprint at that point."""
+    normal (for ray offsets) and the pixel footprint at that point; ``R``,
+    when given, fixes the records' radii instead of the harmonic-mean
+    distance of their rays (recomputing a cache with more rays at the same
+    records, as the error budget does)."""
     p: mi.Point3f
     n: mi.Vector3f
     ng: mi.Vector3f
     footprint: mi.Float
+    R: mi.Float | None = None
 
 
 @dataclass(frozen=True)
@@ -156,8 +160,8 @@ def _chunked(points, settings, kind, compute):
     parts, rays = [], 0
     for c, start in enumerate(range(0, K, chunk)):
         index = dr.arange(mi.UInt32, min(K, start + chunk) - start) + dr.opaque(mi.UInt32, start)
-        sub = RecordPoints(*[dr.gather(type(v), v, index) for v in
-                             (points.p, points.n, points.ng, points.footprint)])
+        sub = RecordPoints(*[None if v is None else dr.gather(type(v), v, index) for v in
+                             (points.p, points.n, points.ng, points.footprint, points.R)])
         rec, r = compute(sub, c)
         parts.append(rec)
         rays += r
@@ -219,7 +223,10 @@ def _trace(scene, routing, points, settings, seed, jitter, path_integrator, unif
 
 
 def _clamp_radius(R, points, settings, accuracy):
-    """Clamp ``R`` so that the splat radius a R lies within [min, max] pixels."""
+    """Clamp ``R`` so that the splat radius a R lies within [min, max] pixels
+    (or the radii ``points`` fix)."""
+    if points.R is not None:
+        return mi.Float(points.R)
     return dr.clip(R, settings.min_radius * points.footprint / accuracy,
                    settings.max_radius * points.footprint / accuracy)
 

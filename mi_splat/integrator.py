@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from contextlib import contextmanager
 
@@ -476,19 +477,20 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _indirect_enabled(self) -> bool:
         return self.max_depth == -1 or self.max_depth >= 3
 
-    def _compute_records(self, scene, points, key):
+    def _compute_records(self, scene, points, key, settings=None):
         seed = hash(key) & 0x7FFFFFFF
         records, rays = hemisphere.compute_records(
-            scene, points, self.record_settings, seed=seed, path_integrator=self._path,
-            routing=self.routing)
+            scene, points, settings or self.record_settings, seed=seed,
+            path_integrator=self._path, routing=self.routing)
         if not self.gradients:
             records.grad_r = dr.zeros(mi.Matrix3f, len(records))
             records.grad_t = dr.zeros(mi.Matrix3f, len(records))
         return records, rays
 
-    def _compute_radiance_records(self, scene, points, key):
+    def _compute_radiance_records(self, scene, points, key, settings=None):
         records, rays = hemisphere.compute_radiance_records(
-            scene, points, self.record_settings, self.materials.order, self.radiance_accuracy,
+            scene, points, settings or self.record_settings, self.materials.order,
+            self.radiance_accuracy,
             seed=hash(key) & 0x7FFFFFFF, path_integrator=self._path, routing=self.routing)
         if not self.gradients:
             records.grad_s = dr.zeros(mi.Float, dr.width(records.grad_s))
@@ -516,6 +518,39 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         """Drop all records (irradiance and radiance)."""
         self.cache.clear()
         self.radiance_cache.clear()
+
+    def use_cache(self, scene: mi.Scene, cache: RecordCache,
+                  radiance_cache: RadianceCache | None = None):
+        """Render ``scene`` from now on with these records (placement adds
+        only what they leave uncovered)."""
+        self._bind_scene(scene)
+        self.cache = cache
+        self.radiance_cache = radiance_cache or RadianceCache()
+
+    def recompute_records(self, scene: mi.Scene, hemisphere_samples: int, seed: int = 0):
+        """The current records recomputed with ``hemisphere_samples`` rays
+        each, at the same positions, normals and radii (so that they cover
+        exactly the same samples): a cache with less noise inside its
+        records and the same interpolation, for the error budget.  Returns
+        ``(RecordCache, RadianceCache)``."""
+        self._bind_scene(scene)
+        settings = dataclasses.replace(self.record_settings,
+                                       strat=hemisphere.Stratification.of(hemisphere_samples))
+
+        def points(records):
+            ones = dr.full(mi.Float, 1.0, len(records))
+            return hemisphere.RecordPoints(records.p, records.n, records.n, ones, records.R)
+
+        with dr.suspend_grad():
+            cache, radiance = RecordCache(), RadianceCache()
+            if len(self.cache):
+                cache.append(self._compute_records(scene, points(self.cache.records),
+                                                   ('recompute', seed), settings)[0])
+            if len(self.radiance_cache):
+                radiance.append(self._compute_radiance_records(
+                    scene, points(self.radiance_cache.records), ('recompute', seed, 1),
+                    settings)[0])
+        return cache, radiance
 
     def _bind_scene(self, scene):
         """Records are reused across renders of the same scene only.

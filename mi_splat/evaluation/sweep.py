@@ -3,7 +3,11 @@
 Every render is timed warm: a first render of each configuration compiles
 its kernels (reported apart as ``compile_seconds``), then the cache is
 cleared and the render is timed again.  Each image is scored against a
-converged ``path`` reference (``max_depth=3``) with relMSE and FLIP.
+converged ``path`` reference (``max_depth=3``) with relMSE and FLIP; every
+row carries the reference's own noise (``reference_noise``) and the relMSE
+less it (``relmse_net``), on which the equal-error speedups are computed.
+With ``budget`` each splat configuration also gets its error budget
+(:mod:`mi_splat.evaluation.budget`), in columns ``budget_<part>``.
 """
 
 from __future__ import annotations
@@ -19,11 +23,13 @@ import mitsuba as mi
 import numpy as np
 
 from ..progress import progress
-from ..reference import cached_reference, load_scene
+from ..reference import load_scene, reference
 from .metrics import equal_error_time, flip, relmse
 
+BUDGET_PARTS = ('direct', 'records', 'edges', 'interpolation')
 FIELDS = ('method', 'accuracy', 'hemisphere_samples', 'spp', 'emitter_samples', 'seconds',
-          'compile_seconds', 'relmse', 'flip', 'records', 'rays')
+          'compile_seconds', 'relmse', 'reference_noise', 'relmse_net', 'flip', 'records',
+          'rays') + tuple(f'budget_{p}' for p in BUDGET_PARTS)
 
 
 @dataclass
@@ -34,6 +40,7 @@ class SweepConfig:
     emitter_samples: tuple = (4, 16)
     path_spp: tuple = (4, 8, 16, 32, 64, 128, 256)
     reference_spp: int = 2048
+    budget: bool = False
 
 
 @dataclass
@@ -43,16 +50,17 @@ class SweepResult:
     images: dict = field(default_factory=dict)   # (method, key) -> image
 
     def path_curve(self):
-        return [(r['seconds'], r['relmse']) for r in self.rows if r['method'] == 'path']
+        return [(r['seconds'], r['relmse_net']) for r in self.rows if r['method'] == 'path']
 
     def speedups(self):
-        """Per splat row: seconds ``path`` needs for the same relMSE, and the ratio."""
+        """Per splat row: seconds ``path`` needs for the same relMSE (less the
+        reference's noise), and the ratio."""
         curve = self.path_curve()
         out = []
         for r in self.rows:
             if r['method'] != 'radiance_cache_splat':
                 continue
-            t = equal_error_time(curve, r['relmse'])
+            t = equal_error_time(curve, r['relmse_net'])
             out.append({**r, 'path_seconds': t, 'speedup': t / r['seconds']})
         return out
 
@@ -75,8 +83,9 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
     ``cache_dir`` is where the reference is cached (default: see
     :mod:`mi_splat.reference`)."""
     scene_file = pathlib.Path(scene_file)
-    ref = cached_reference(scene_file, res, spp=config.reference_spp, cache_dir=cache_dir,
-                           show_progress=show_progress)
+    pair = reference(scene_file, res, spp=config.reference_spp, cache_dir=cache_dir,
+                     show_progress=show_progress)
+    ref, noise = pair.image, pair.noise()
     scene = load_scene(scene_file, res)
     result = SweepResult(reference=ref)
 
@@ -99,17 +108,24 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
             key = spp
         else:
             hs, spp, es, a = c
-            integrator = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': a,
-                                       'hemisphere_samples': hs, 'emitter_samples': es})
+            params = {'type': 'radiance_cache_splat', 'accuracy': a,
+                      'hemisphere_samples': hs, 'emitter_samples': es}
+            integrator = mi.load_dict(params)
             _, cold = timed_render(scene, integrator, spp, seed=1)
             integrator.clear_cache()
             img, secs = timed_render(scene, integrator, spp, seed=2)
             st = integrator.stats
             row = dict(method='radiance_cache_splat', accuracy=a, hemisphere_samples=hs,
                        spp=spp, emitter_samples=es, records=st['records'], rays=st['rays'])
+            if config.budget:
+                from .budget import measure
+                parts = measure(scene, params, pair, spp, seed=2).parts
+                row.update({f'budget_{p}': parts[p] for p in BUDGET_PARTS})
             key = (hs, spp, es, a)
-        row.update(seconds=secs, compile_seconds=max(0.0, cold - secs),
-                   relmse=relmse(img, ref), flip=flip(img, ref))
+        err = relmse(img, ref)
+        row.update(seconds=secs, compile_seconds=max(0.0, cold - secs), relmse=err,
+                   reference_noise=noise, relmse_net=max(err - noise, 0.05 * noise),
+                   flip=flip(img, ref))
         result.rows.append(row)
         if keep_images:
             result.images[(method, key)] = img
@@ -123,7 +139,7 @@ def write_csv(result: SweepResult, path):
         w = csv.DictWriter(f, fieldnames=FIELDS)
         w.writeheader()
         for r in result.rows:
-            w.writerow({k: r[k] for k in FIELDS})
+            w.writerow({k: r.get(k, '') for k in FIELDS})
 
 
 def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'):
@@ -137,6 +153,7 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
     fig, ax = plt.subplots(figsize=(7, 5))
     path_rows = sorted((r for r in result.rows if r['method'] == 'path'),
                        key=lambda r: r['seconds'])
+    metric = 'relmse_net' if metric == 'relmse' else metric
     ax.plot([r['seconds'] for r in path_rows], [r[metric] for r in path_rows], 'k-o',
             label='path (max_depth=3), spp ' + ','.join(str(r['spp']) for r in path_rows))
     groups = {}
@@ -154,7 +171,8 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
     ax.set_xscale('log')
     ax.set_yscale('log')
     ax.set_xlabel('seconds (warm)')
-    ax.set_ylabel({'relmse': 'relMSE', 'flip': 'mean FLIP'}[metric])
+    ax.set_ylabel({'relmse_net': 'relMSE less the reference\'s noise',
+                   'flip': 'mean FLIP'}[metric])
     ax.set_title(title or 'error against time')
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(fontsize=7)
@@ -166,7 +184,10 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
 
 
 def summary(result: SweepResult) -> str:
-    lines = [f"{'method':<22}{'a':>6}{'rays':>6}{'spp':>5}{'light':>6}{'sec':>8}"
+    noise = result.rows[0]['reference_noise'] if result.rows else 0.0
+    lines = [f'relMSE against the reference; its own noise ({noise:.2e}) is subtracted '
+             'for the equal-error speedups',
+             f"{'method':<22}{'a':>6}{'rays':>6}{'spp':>5}{'light':>6}{'sec':>8}"
              f"{'relMSE':>10}{'FLIP':>8}{'records':>9}{'path s':>9}{'speedup':>9}"]
     for r in result.speedups():
         lines.append(f"{'radiance_cache_splat':<22}{r['accuracy']:>6}{r['hemisphere_samples']:>6}"
