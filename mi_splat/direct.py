@@ -23,7 +23,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .lights import EmitterSet, LightRouting, shadow_ray
-from . import strata as st
+from . import gbuffer, strata as st
 from .strata import PixelStrata
 
 
@@ -110,24 +110,27 @@ def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
     return result
 
 
-def image_direct(scene: mi.Scene, routing: LightRouting, strata: PixelStrata, gb,
-                 emitter_samples: int, bsdf_samples: int, transmissive: bool) -> mi.Spectrum:
-    """Direct light reflected towards the camera along the G-buffer's rays:
-    exact delta lights and the sampled emitters for every lobe.  The cached
-    emitters' light is left to the records, except at surfaces whose lobes
-    no record serves: where ``transmissive`` (the scene has BSDFs with
-    transmission lobes, which get neither records nor traced reflection),
-    their samples estimate the cached emitters too, for every lobe but the
-    diffuse reflection that irradiance records serve (``gb.valid``).
+def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting,
+                 strata: PixelStrata, rays_per_sample: int, emitter_samples: int,
+                 bsdf_samples: int, hide_emitters: bool, transmissive: bool) -> mi.Spectrum:
+    """Visible emission and direct light along ``rays_per_sample`` camera
+    rays of its own per sample of ``grid`` (``strata``: a
+    :class:`PixelStrata` over ``spp * rays_per_sample`` points per pixel),
+    times the sensor's weight, and the rays' film positions: the direct
+    light, where an image's contrast is (shadow edges, lights seen
+    directly), anti-aliases on more samples than the cached light needs.
 
-    The camera rays are cast again here: that is cheaper than keeping full
-    surface interactions (textures, frames, BSDF pointers) of every sample
-    alive between the stages.
+    Exact delta lights and the sampled emitters are estimated for every
+    lobe.  The cached emitters' light is left to the records, except at
+    surfaces whose lobes no record serves: where ``transmissive`` (the scene
+    has BSDFs with transmission lobes, which get neither records nor traced
+    reflection), their hits estimate the cached emitters too, for every lobe
+    but the diffuse reflection that irradiance records serve.
     """
-    ray = mi.Ray3f(gb.o, gb.d)
+    ray, weight, pos = gbuffer.camera_rays(sensor, grid, strata, per_sample=rays_per_sample)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
     active = si.is_valid()
-    bsdf = si.bsdf()
+    bsdf = si.bsdf(ray)
     ctx = mi.BSDFContext()
 
     def emitter_point(group):
@@ -139,19 +142,22 @@ def image_direct(scene: mi.Scene, routing: LightRouting, strata: PixelStrata, gb
             return u[0], mi.Point2f(u[1], u[2])
         return point
 
-    result = exact_lights(scene, routing.exact, si, bsdf, ctx, active)
+    result = mi.Spectrum(0.0) if hide_emitters else si.emitter(scene).eval(si)
+    result += exact_lights(scene, routing.exact, si, bsdf, ctx, active)
     result += sampled_lights(scene, routing.sampled, si, bsdf, ctx, emitter_samples,
                              bsdf_samples, emitter_point(st.EMITTER), bsdf_point(st.BSDF), active)
     if transmissive and routing.cached:
         unserved = active & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Transmission)
+        rho = bsdf.eval_diffuse_reflectance(si, unserved)
+        served = gbuffer.receives_records(si, bsdf, rho)
         no_diffuse = mi.BSDFContext(mi.TransportMode.Radiance,
                                     mi.BSDFFlags.All & ~mi.BSDFFlags.DiffuseReflection)
-        for group, (lobes, where) in enumerate(((no_diffuse, unserved & gb.valid),
-                                                (ctx, unserved & ~gb.valid))):
+        for group, (lobes, where) in enumerate(((no_diffuse, unserved & served),
+                                                (ctx, unserved & ~served))):
             result += sampled_lights(scene, routing.cached, si, bsdf, lobes, emitter_samples,
                                      bsdf_samples, emitter_point(st.EMITTER_T + 2 * group),
                                      bsdf_point(st.BSDF_T + 2 * group), where)
-    return result
+    return mi.Color3f(result * weight), pos
 
 
 def hit_direct(scene: mi.Scene, routing: LightRouting, sampler: mi.Sampler, si,
@@ -176,13 +182,14 @@ def hit_rays(routing: LightRouting) -> int:
     return len(routing.exact) + (1 if routing.at_hits else 0)
 
 
-def direct_rays(routing: LightRouting, emitter_samples: int, bsdf_samples: int) -> int:
-    """Rays the image's direct light casts per sample (a transmission
-    lobe's extra estimate not counted)."""
-    n = len(routing.exact)
+def direct_rays(routing: LightRouting, rays_per_sample: int, emitter_samples: int,
+                bsdf_samples: int) -> int:
+    """Rays the image's direct light casts per sample: camera rays and their
+    light rays (a transmission lobe's extra estimate not counted)."""
+    n = 1 + len(routing.exact)
     if routing.sampled:
         n += emitter_samples + (bsdf_samples if routing.sampled.hittable else 0)
-    return n
+    return n * rays_per_sample
 
 
 GLOSSY_OR_SPECULAR = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DeltaReflection

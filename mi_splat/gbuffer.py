@@ -13,7 +13,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .soa import SoA
-from .strata import PIXEL
+from .strata import APERTURE, PIXEL
 
 NONE = 0xFFFFFFFF   # material index of samples with no cached glossy lobe
 
@@ -77,8 +77,7 @@ class GBuffer(SoA):
     """Per-sample surface data (struct of arrays).
 
     ``p``, ``n`` (shading normal) and ``ng`` (geometric normal), both turned
-    towards the viewer; ``rho`` diffuse reflectance; ``Le`` emission seen by
-    the camera ray (zero with ``hide_emitters``); ``hit`` whether the ray hit
+    towards the viewer; ``rho`` diffuse reflectance; ``hit`` whether the ray hit
     a surface; ``valid`` whether the point receives diffuse indirect light
     (a hit, facing a reflecting side, with non-zero diffuse reflectance);
     ``footprint`` the world-space size of one pixel at the hit's depth;
@@ -89,26 +88,25 @@ class GBuffer(SoA):
     sample's glossy or specular reflection of indirect light is traced.
     """
 
-    FIELDS = ('p', 'n', 'ng', 'rho', 'Le', 'hit', 'valid', 'footprint', 'pos',
+    FIELDS = ('p', 'n', 'ng', 'rho', 'hit', 'valid', 'footprint', 'pos',
               'o', 'd', 'weight', 'mat', 'traced')
 
 
-def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
-          hide_emitters: bool = False, centered: bool = False, materials=None,
-          strata=None) -> GBuffer:
-    """Cast one camera ray per sample of ``grid`` and record what it hits.
+def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,
+                centered: bool = False, per_sample: int = 1):
+    """Camera rays of the samples of ``grid``, ``per_sample`` rays each
+    (lane ``i * per_sample + j`` is ray ``j`` of sample ``i``).
 
-    With ``centered`` every sample sits at its pixel centre (used by
-    ``RadianceCacheSplatIntegrator.splat``); otherwise it is placed by
-    ``strata`` (:class:`mi_splat.strata.PixelStrata`: the samples of a pixel
-    stratified over it, so that edges anti-alias faster than 1/N), or
-    jittered with ``sampler``.  ``materials``
-    (:class:`mi_splat.brdf.GlossyMaterials`) marks glossy samples; without
-    it no sample is glossy.
-    """
+    With ``centered`` every ray leaves its pixel centre; otherwise ``strata``
+    (:class:`mi_splat.strata.PixelStrata` over ``spp * per_sample`` points
+    per pixel) places it, stratified over the pixel with its siblings, so
+    that edges anti-alias faster than 1/N; without ``strata``, ``sampler``
+    jitters it.  Returns the ray differentials, the sensor's sampling
+    weights and the film positions at which the samples are accumulated
+    (the pixel itself with a box filter, as Mitsuba does)."""
     film = sensor.film()
-    idx = dr.arange(mi.UInt32, grid.count)
-    x, y = grid.pixel_of(idx)
+    lane = dr.arange(mi.UInt32, grid.count * per_sample)
+    x, y = grid.pixel_of(lane // per_sample if per_sample > 1 else lane)
     pixel = mi.Point2f(mi.Float(x), mi.Float(y)) + mi.ScalarVector2f(grid.origin)
     if centered:
         offset = mi.Vector2f(0.5)
@@ -123,20 +121,40 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     sample2 = (pos_f - mi.ScalarVector2f(grid.crop_offset)) * scale
     aperture = mi.Point2f(0.5)
     if sensor.needs_aperture_sample() and not centered:
-        aperture = sampler.next_2d()
+        aperture = mi.Point2f(*strata.point(0, 1, APERTURE, 2)) if strata is not None \
+            else sampler.next_2d()
     ray, weight = sensor.sample_ray_differential(
         time=sensor.shutter_open(), sample1=0.0, sample2=sample2, sample3=aperture)
+    pos = pixel if film.rfilter().is_box_filter() else pos_f
+    return ray, weight, pos
 
+
+def receives_records(si: mi.SurfaceInteraction3f, bsdf, rho) -> mi.Bool:
+    """Whether a camera ray's hit gets irradiance records: a surface whose
+    side facing the ray reflects diffusely."""
+    front = mi.Frame3f.cos_theta(si.wi) > 0
+    two_sided = mi.has_flag(bsdf.flags(), mi.BSDFFlags.BackSide)
+    return si.is_valid() & (dr.max(rho) > 0) & (front | two_sided)
+
+
+def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
+          centered: bool = False, materials=None, strata=None) -> GBuffer:
+    """Cast one camera ray per sample of ``grid`` and record what it hits.
+
+    Samples are placed as :func:`camera_rays` says (``centered`` for
+    ``RadianceCacheSplatIntegrator.splat``).  ``materials``
+    (:class:`mi_splat.brdf.GlossyMaterials`) marks glossy samples; without
+    it no sample is glossy.
+    """
+    ray, weight, pos = camera_rays(sensor, grid, strata, sampler, centered)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
     bsdf = si.bsdf(ray)
     hit = si.is_valid()
 
-    Le = mi.Spectrum(0.0) if hide_emitters else si.emitter(scene).eval(si)
     rho = dr.select(hit, bsdf.eval_diffuse_reflectance(si, hit), 0.0)
 
     front = mi.Frame3f.cos_theta(si.wi) > 0
-    two_sided = mi.has_flag(bsdf.flags(), mi.BSDFFlags.BackSide)
-    valid = hit & (dr.max(rho) > 0) & (front | two_sided)
+    valid = receives_records(si, bsdf, rho)
     n = dr.select(front, si.sh_frame.n, -si.sh_frame.n)
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
 
@@ -153,11 +171,8 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     fy = dr.norm(ray.o_y + t * ray.d_y - p)
     footprint = 0.5 * (fx + fy)
 
-    # With a box filter, accumulate at the pixel itself (as Mitsuba does)
-    pos = pixel if film.rfilter().is_box_filter() else pos_f
-
     return GBuffer(p=mi.Point3f(dr.select(hit, si.p, 0.0)), n=mi.Vector3f(n),
-                   ng=mi.Vector3f(ng), rho=mi.Color3f(rho), Le=mi.Color3f(Le),
+                   ng=mi.Vector3f(ng), rho=mi.Color3f(rho),
                    hit=hit, valid=valid, footprint=footprint, pos=pos,
                    o=mi.Point3f(ray.o), d=mi.Vector3f(ray.d),
                    weight=mi.Color3f(weight), mat=mi.UInt32(dr.select(hit, mat, NONE)),

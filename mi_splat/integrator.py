@@ -13,6 +13,7 @@ import numpy as np
 
 from . import direct, gbuffer, hemisphere, hsh, lights, placement, radiance_splat, splat
 from .brdf import GlossyMaterials
+from .develop import develop_image, to_film
 from .gbuffer import SampleGrid
 from .lights import LightRouting
 from .strata import PixelStrata
@@ -80,9 +81,18 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
          ``'cache'``: as ``'auto'``, and area lights through the cache too.
          (Default: ``'auto'``)
 
+     * - direct_supersampling
+       - |int|
+       - Camera rays per pixel sample for the visible emission and the direct
+         light (1 to 64): the direct light, where an image's contrast is
+         (shadow edges, lights seen directly), anti-aliases on that many
+         times more samples than the cached light, which is smooth, needs
+         (its samples are attributed to the parent sample's film position).
+         (Default: 4)
+
      * - emitter_samples
        - |int|
-       - Light samples per pixel sample for the sampled emitters, as in
+       - Light samples per camera ray for the sampled emitters, as in
          Mitsuba's ``direct`` integrator. (Default: 1)
 
      * - bsdf_samples
@@ -194,6 +204,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             raise ValueError("radiance_cache_splat: 'emitter_samples' and 'bsdf_samples' "
                              "cannot both be 0")
         self.direct_light = _choice(props, 'direct_light', 'auto', lights.MODES)
+        self.direct_supersampling = _number(props, 'direct_supersampling', 4, int, lo=1, hi=64)
         self.hide_emitters = _flag(props, 'hide_emitters', False)
         self.max_records = _number(props, 'max_records', 500_000, int, lo=1)
         self.max_passes = _number(props, 'max_passes', 64, int, lo=1)
@@ -227,7 +238,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self._scene_key, self._scene_shapes = None, []
 
     PARAMETERS = ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
-                  'gradients', 'direct_light', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
+                  'gradients', 'direct_light', 'direct_supersampling', 'emitter_samples',
+                  'bsdf_samples', 'hide_emitters',
                   'max_records', 'max_passes', 'placement', 'weighting', 'radiance_accuracy',
                   'hsh_order', 'max_hsh_order', 'trace_samples')
 
@@ -255,15 +267,15 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         with dr.suspend_grad():
             gb, grid, layers = self._render_samples(scene, sensor, seed, spp)
             film = sensor.film()
-            block = film.create_block()
-            block.set_coalesce(block.coalesce() and grid.spp >= 4)
             L = layers['rgb']
             channels = [L.x, L.y, L.z]
             if mi.has_flag(film.flags(), mi.FilmFlags.Alpha):
                 channels.append(dr.select(gb.hit, 1.0, 0.0))
-            block.put(gb.pos, channels + [mi.Float(1.0)])
-            film.put_block(block)
-            return film.develop()
+            rays = None
+            if layers['direct_rays'] is not None:
+                Ld, pos = layers['direct_rays']
+                rays = ([Ld.x, Ld.y, Ld.z] + [mi.Float(0.0)] * (len(channels) - 3), pos)
+            return to_film(film, develop_image(film, grid, gb.pos, channels, rays))
 
     LAYERS = ('rgb', 'direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
 
@@ -286,24 +298,16 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             gb, grid, layers = self._render_samples(scene, sensor, seed, spp, max_new_records)
             film = sensor.film()
             image_names = [n for n in names if n != 'records']
-            channels = []
+            channels, ray_channels = [], []
+            Ld = layers['direct_rays'][0] if layers['direct_rays'] is not None else None
             for name in image_names:
                 v = layers[name]
                 channels += [v.x, v.y, v.z] if dr.depth_v(v) > 1 else [v]
-            w, h = [int(v) for v in film.crop_size()]
-            if film.rfilter().is_box_filter() and (grid.width, grid.height) == (w, h):
-                # A box filter puts every sample in its own pixel with weight
-                # one: the pixel is the mean of its samples (sample order is
-                # pixel-major), without an image block
-                raw = np.stack([np.array(dr.block_sum(c, grid.spp) / grid.spp
-                                         if grid.spp > 1 else c).reshape(h, w)
-                                for c in channels], axis=-1)
-            else:
-                block = mi.ImageBlock(film.crop_size(), film.crop_offset(), len(channels) + 1,
-                                      film.rfilter())
-                block.put(gb.pos, channels + [mi.Float(1.0)])
-                raw = np.array(block.tensor())
-                raw = raw[..., :-1] / np.maximum(raw[..., -1:], 1e-20)
+                if Ld is not None:
+                    ray_channels += [Ld.x, Ld.y, Ld.z] if name in ('rgb', 'direct') else \
+                        [mi.Float(0.0)] * (3 if dr.depth_v(v) > 1 else 1)
+            rays = (ray_channels, layers['direct_rays'][1]) if Ld is not None else None
+            raw = np.array(develop_image(film, grid, gb.pos, channels, rays))
         out, c = {}, 0
         for name in image_names:
             width = 1 if name == 'weight' else 3
@@ -337,12 +341,10 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         cached, cached_r = len(self.cache), len(self.radiance_cache)
         glossy = self._radiance_enabled
 
-        # Stratified sub-pixel positions and light samples, per render seed
-        strata = PixelStrata(dr.arange(mi.UInt32, grid.count), grid.spp,
-                             (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF)
         with timer('gbuffer'):                                        # Step 1
-            gb = gbuffer.build(scene, sensor, sampler, grid, self.hide_emitters,
-                               materials=self.materials if glossy else None, strata=strata)
+            gb = gbuffer.build(scene, sensor, sampler, grid,
+                               materials=self.materials if glossy else None,
+                               strata=self._strata(grid, seed, 1))
         buffer = self._splat_buffer(grid.count)
         r_buffer = self._splat_buffer(grid.count, self.radiance_accuracy)
         work = {'pairs': 0, 'candidates': 0, 'flat': 0, 'tilted': 0}
@@ -390,14 +392,16 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         placed_i, placed_r = placed + [none] * (2 - len(placed))
 
         with timer('direct'):
-            Ld = self._direct(scene, strata, gb)
+            Ld, direct_rays = self._direct(scene, sensor, grid, seed)
         with timer('traced'):
             Lt, traced_rays = self._traced(scene, sampler, gb)
         with timer('compose'):
             layers = _compose(gb, grid, buffer, r_buffer, Ld, Lt)    # normalise, combine
+            layers['direct_rays'] = direct_rays
 
-        direct_rays = direct.direct_rays(self.routing, self.emitter_samples, self.bsdf_samples) \
-            if self.max_depth != 1 else 0
+        direct_rays = direct.direct_rays(self.routing, self.direct_supersampling,
+                                         self.emitter_samples, self.bsdf_samples) \
+            if self.max_depth != 1 else self.direct_supersampling
         uncovered = placed_i.uncovered + placed_r.uncovered
         served = sum(int(dr.count(k.valid)[0]) for k in kinds)
         self.stats = {
@@ -452,16 +456,35 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         dr.eval(Lt)
         return mi.Color3f(Lt), count * self.trace_samples * 2
 
-    def _direct(self, scene, strata, gb):
-        """Direct light at every sample, each emitter by its route; the
-        sampled emitters' samples stratified across each pixel's samples."""
-        if self.max_depth == 1:
-            return mi.Color3f(0.0)
-        Ld = mi.Color3f(direct.image_direct(scene, self.routing, strata, gb,
-                                            self.emitter_samples, self.bsdf_samples,
-                                            self._transmissive))
-        dr.eval(Ld)
-        return Ld
+    def _direct(self, scene, sensor, grid, seed):
+        """Visible emission and direct light (times the sensor's weight), each
+        emitter by its route, on ``direct_supersampling`` camera rays per
+        sample; sub-pixel positions and light samples stratified across each
+        pixel's samples.
+
+        Returns ``(Ld, rays)``.  With a box filter (or one ray per sample)
+        a sample's rays lie in its own pixel, and their mean ``Ld`` joins
+        the sample; ``rays`` is None.  With other filters each ray is
+        developed at its own film position (:mod:`mi_splat.develop`):
+        ``Ld`` is zero and ``rays`` is ``(L, positions)``."""
+        D = self.direct_supersampling
+        routing = self.routing if self.max_depth != 1 else LightRouting.none(scene)
+        L, pos = direct.image_direct(scene, sensor, grid, routing, self._strata(grid, seed, D),
+                                     D, self.emitter_samples, self.bsdf_samples,
+                                     self.hide_emitters, self._transmissive)
+        dr.eval(L)
+        if D == 1:
+            return L, None
+        if sensor.film().rfilter().is_box_filter():
+            return mi.Color3f([dr.block_sum(c, D) / D for c in L]), None
+        return mi.Color3f(0.0), (L, pos)
+
+    @staticmethod
+    def _strata(grid, seed, per_sample):
+        """Stratified points over each pixel, per render seed, for
+        ``per_sample`` estimates per sample of ``grid``."""
+        return PixelStrata(dr.arange(mi.UInt32, grid.count * per_sample), grid.spp * per_sample,
+                           (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF)
 
     def _splat_buffer(self, count, accuracy=None):
         return splat.SplatBuffer(count, accuracy or self.accuracy,
@@ -612,16 +635,15 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 def _compose(gb, grid, buffer, r_buffer, Ld, Lt) -> dict:
     """Normalise the splat buffers (Eq. 1), turn irradiance into outgoing
     diffuse radiance (Eq. 6: rho / pi E), add the glossy radiance of the
-    radiance records (already outgoing, Eq. 9) or of traced reflection, the
-    direct light and visible emission; per-sample layers, weighted by the
-    sensor's sampling weight."""
+    radiance records (already outgoing, Eq. 9) or of traced reflection, and
+    ``Ld``, the visible emission and direct light (already weighted);
+    per-sample layers, weighted by the sensor's sampling weight."""
     E = buffer.filled(gb.valid, grid)
     diffuse = dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0)
     has_lobe = gb.mat != gbuffer.NONE
     glossy = dr.select(has_lobe, r_buffer.filled(has_lobe, grid), 0.0) + Lt
     indirect = diffuse + glossy
-    direct_part = gb.Le + Ld
-    layers = {'rgb': (direct_part + indirect) * gb.weight, 'direct': direct_part * gb.weight,
+    layers = {'rgb': Ld + indirect * gb.weight, 'direct': Ld,
               'indirect': indirect * gb.weight, 'glossy': glossy * gb.weight,
               'irradiance': E, 'weight': buffer.w}
     dr.eval(*layers.values())

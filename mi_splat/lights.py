@@ -205,6 +205,14 @@ class LightRouting:
         self.cached = EmitterSet(scene, cached, environment=cache_env, surface=cache_area)
         self.at_hits = EmitterSet(scene, sampled + cached, environment=True, surface=True)
 
+    @staticmethod
+    def none(scene: mi.Scene) -> 'LightRouting':
+        """No light at all (``max_depth=1``: only emission seen directly)."""
+        routing = LightRouting.__new__(LightRouting)
+        routing.mode, routing.routes, routing.exact = 'none', [], []
+        routing.sampled = routing.cached = routing.at_hits = EmitterSet(scene, [], False, False)
+        return routing
+
     def summary(self) -> list:
         return [r.as_dict() for r in self.routes]
 

@@ -224,8 +224,9 @@ def test_delta_lights_are_exact():
     integ = splat_integrator(max_depth=2)
     mi.render(scene, integrator=integ, spp=1)
     assert set(routes(integ).values()) == {'exact'}
-    # one camera ray and one shadow ray per light and sample, no BSDF sample
-    assert integ.stats['rays'] == integ.stats['samples'] * (1 + 3)
+    # per sample: the G-buffer's camera ray, and per direct-light camera ray
+    # one shadow ray per light, no BSDF sample
+    assert integ.stats['rays'] == integ.stats['samples'] * (1 + integ.direct_supersampling * (1 + 3))
 
 
 def test_many_delta_lights_are_sampled():
