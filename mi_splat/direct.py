@@ -99,7 +99,7 @@ def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
             si_em = scene.ray_intersect(si.spawn_ray(si.to_world(bs.wo)), ok)
             emitter = si_em.emitter(scene, ok)
             ok &= lights.contains(emitter)
-            Le = emitter.eval(si_em, ok)
+            Le = lights.eval(si_em, emitter, ok)
             delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             ds = mi.DirectionSample3f(scene, si_em, si)
             em_pdf = lights.pdf(si, ds, ok & ~delta)

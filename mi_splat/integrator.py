@@ -468,7 +468,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         developed at its own film position (:mod:`mi_splat.develop`):
         ``Ld`` is zero and ``rays`` is ``(L, positions)``."""
         D = self.direct_supersampling
-        routing = self.routing if self.max_depth != 1 else LightRouting.none(scene)
+        routing = self.routing if self.max_depth != 1 else LightRouting.none()
         L, pos = direct.image_direct(scene, sensor, grid, routing, self._strata(grid, seed, D),
                                      D, self.emitter_samples, self.bsdf_samples,
                                      self.hide_emitters, self._transmissive)

@@ -18,8 +18,11 @@ Each emitter of a scene takes one of three routes (``direct_light='auto'``):
     the records, as Radiance does for a glow sky and the paper for its
     environment-lit Castle; the direct-light stage skips these emitters for
     reflection (it still samples them for transmission lobes, which no
-    record serves).  Only where the cache is used (``max_depth`` of 3 or
-    more); otherwise they are sampled.
+    record serves).  A small bright part of an environment (the sun of a
+    ``sunsky``, a sun baked into an ``envmap``) is split off and *sampled*
+    instead (:func:`split_environment`): a record's few hundred rays would
+    catch it now and then, and interpolate blotches.  Only where the cache is
+    used (``max_depth`` of 3 or more); otherwise environments are sampled.
 ``sampled``
     Everything else (area lights): per image sample, ``emitter_samples``
     light samples and ``bsdf_samples`` BSDF samples with the power
@@ -45,6 +48,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 MODES = ('auto', 'exact', 'sample', 'cache')
 MAX_EXACT = 8      # most delta lights evaluated one by one per sample
@@ -60,24 +64,28 @@ def is_environment(emitter) -> bool:
 
 
 class EmitterSet:
-    """A subset of a scene's emitters, sampled with probabilities
-    proportional to their ``sampling_weight`` (as Mitsuba's scene does).
+    """Emitters estimated together, sampled with probabilities proportional
+    to their ``sampling_weight`` (as Mitsuba's scene does).
 
-    ``environment`` and ``surface`` say which emitters a ray can hit belong
-    to the set: the environment (seen by escaping rays) and emitters on
-    shapes.  Delta members are never hit."""
+    ``members`` are the emitters the set samples and evaluates; they may be
+    stand-ins that are not in the scene (the parts of a split environment
+    map, :func:`split_environment`).  A ray that escapes reaches the scene's
+    environment: it counts for the set through ``environment``, the member
+    that stands for it (``None``: the environment is not in the set).  A
+    ray that hits an emitter on a shape counts where ``surface``.  Delta
+    members are never hit."""
 
-    def __init__(self, scene: mi.Scene, members: list, environment: bool, surface: bool):
+    def __init__(self, members: list, environment=None, surface: bool = False):
         self.members = list(members)
         self.environment, self.surface = environment, surface
         if not self.members:
             return
-        index = {id(e): i for i, e in enumerate(scene.emitters())}
-        self.ptrs = dr.gather(mi.EmitterPtr, scene.emitters_dr(),
-                              mi.UInt32([index[id(e)] for e in self.members]))
+        self.ptrs = mi.EmitterPtr(self.members)
         weights = [float(e.sampling_weight()) for e in self.members]
         self.total_weight = sum(weights)
         self.distr = mi.DiscreteDistribution(mi.Float(weights))
+        if environment is not None:
+            self.env_pmf = float(environment.sampling_weight()) / self.total_weight
 
     def __len__(self) -> int:
         return len(self.members)
@@ -91,11 +99,22 @@ class EmitterSet:
         return any(not is_delta(e) for e in self.members)
 
     def contains(self, emitter: mi.EmitterPtr) -> mi.Bool:
-        """Per lane: whether the (hit) ``emitter`` belongs to the set."""
+        """Per lane: whether the (hit) ``emitter`` of the scene counts for
+        the set."""
         if not self.hittable:
             return mi.Bool(False)
         env = emitter.is_environment()
-        return (emitter != None) & ((env & self.environment) | (~env & self.surface))  # noqa: E711
+        return (emitter != None) & ((env & (self.environment is not None))  # noqa: E711
+                                    | (~env & self.surface))
+
+    def eval(self, si, emitter: mi.EmitterPtr, active) -> mi.Spectrum:
+        """Radiance of the (hit) scene ``emitter`` as the set counts it
+        (the environment through its stand-in)."""
+        if self.environment is None:
+            return emitter.eval(si, active)
+        env = emitter.is_environment()
+        return dr.select(env, self.environment.eval(si, active & env),
+                         emitter.eval(si, active & ~env))
 
     def sample(self, scene: mi.Scene, si, u: mi.Point2f, active):
         """One emitter sample: an emitter chosen by its weight (``u.x``,
@@ -112,11 +131,111 @@ class EmitterSet:
         return ds, dr.select(ok, weight / pmf, 0.0)
 
     def pdf(self, si, ds: mi.DirectionSample3f, active) -> mi.Float:
-        """Solid-angle density with which :meth:`sample` picks ``ds`` (a
-        member's direction sample; zero where ``active`` is false)."""
+        """Solid-angle density with which :meth:`sample` picks the direction
+        of ``ds``, a direction sample of a hit scene emitter that the set
+        contains (zero where ``active`` is false)."""
         emitter = ds.emitter
-        pmf = emitter.sampling_weight() / self.total_weight
-        return dr.select(active, pmf * emitter.pdf_direction(si, ds, active), 0.0)
+        pdf = emitter.sampling_weight() / self.total_weight \
+            * emitter.pdf_direction(si, ds, active)
+        if self.environment is not None:
+            env = emitter.is_environment()
+            pdf = dr.select(env, self.env_pmf * self.environment.pdf_direction(
+                si, ds, active & env), pdf)
+        return dr.select(active, pdf, 0.0)
+
+
+# ----------------------------------------------------------------------------
+#              Environment maps: a smooth part and a peaked part
+# ----------------------------------------------------------------------------
+
+PEAK_RATIO = 20.0        # texels brighter than this times the mean radiance are peaked
+MIN_PEAK_SHARE = 0.01    # split only when the peaked texels carry this share of the power
+_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def split_environment(scene: mi.Scene, emitter):
+    """An environment as a smooth part and a peaked part (a sun), so that the
+    records gather the smooth part and the peaked one is sampled per pixel:
+    a small bright source is what a record's few hundred rays resolve worst.
+
+    * ``envmap``: the peaked part is the texels brighter than
+      :data:`PEAK_RATIO` times the map's mean radiance (over solid angle);
+      the two parts are envmaps of complementary texels, so their bilinear
+      lookups sum to the original's exactly.
+    * ``sunsky``: its sky and its sun, as two ``sunsky`` emitters with the
+      other's scale at zero (kept only where they sum to the original, which
+      is checked).
+
+    Returns ``(smooth, peaked, share, what)``, ``share`` the peaked part's
+    share of the power and ``what`` a description of it, or ``None`` where
+    there is no such peak (``constant``, a smooth map, or another emitter)."""
+    if emitter.class_name() == 'SunskyEmitter':
+        return _split_sunsky(scene, emitter)
+    if emitter.class_name() != 'EnvironmentMapEmitter':
+        return None
+    params = mi.traverse(emitter)
+    data = np.array(params['data'])[:, 1:-1]      # (envmap pads one column each side)
+    h = data.shape[0]
+    lum = data[..., :3] @ _LUMINANCE
+    solid = np.sin((np.arange(h) + 0.5) / h * np.pi)[:, None] * np.ones_like(lum)
+    mean = np.sum(lum * solid) / np.sum(solid)
+    peaked = lum > PEAK_RATIO * max(mean, 1e-30)
+    power = np.sum(lum * solid)
+    share = float(np.sum((lum * solid)[peaked]) / power) if power > 0 else 0.0
+    if share < MIN_PEAK_SHARE:
+        return None
+    to_world = _scalar_transform(params['to_world'])
+    scale = float(np.array(params['scale']).ravel()[0])
+
+    def part(mask):
+        img = np.where(mask[..., None], data, 0.0).astype(np.float32)
+        e = mi.load_dict({'type': 'envmap', 'bitmap': mi.Bitmap(img), 'scale': scale,
+                          'to_world': to_world})
+        e.set_scene(scene)
+        return e
+    return part(~peaked), part(peaked), share, f'texels > {PEAK_RATIO:g}x the mean'
+
+
+def _scalar_transform(transform) -> mi.ScalarTransform4f:
+    return mi.ScalarTransform4f(np.array(transform.matrix).reshape(4, 4))
+
+
+def _split_sunsky(scene: mi.Scene, emitter):
+    params = mi.traverse(emitter)
+    first = lambda key: float(np.array(params[key]).ravel()[0])  # noqa: E731
+    common = {'type': 'sunsky', 'to_world': _scalar_transform(params['to_world']),
+              'sun_direction': mi.ScalarVector3f(*np.array(params['sun_direction']).ravel()[:3]),
+              'turbidity': first('turbidity'), 'albedo': first('albedo.value')}
+    try:
+        sky = mi.load_dict({**common, 'sun_scale': 0.0, 'sky_scale': first('sky_scale')})
+        sun = mi.load_dict({**common, 'sky_scale': 0.0, 'sun_scale': first('sun_scale')})
+    except Exception:  # noqa: BLE001  (parameters this rebuild does not know)
+        return None
+    for e in (sky, sun):
+        e.set_scene(scene)
+    # Keep the split only if the parts add up to the original, over the
+    # sphere and over the sun (sampled by the sun part)
+    n = 1 << 14
+    rng = np.random.default_rng(7)
+    u = mi.Point2f(rng.random((2, n)).astype(np.float32))
+    it = dr.zeros(mi.Interaction3f, n)
+    ds, w = sun.sample_direction(it, u, True)
+    valid = np.array(ds.pdf) > 0
+    directions = [mi.warp.square_to_uniform_sphere(u), ds.d]
+    for d, where in zip(directions, (np.ones(n, bool), valid)):
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        si.wi = -d
+        whole = np.array(emitter.eval(si))[:, where]
+        parts = np.array(sun.eval(si) + sky.eval(si))[:, where]
+        off = ~np.isclose(whole, parts, rtol=1e-3, atol=1e-6 * max(whole.max(), 1e-30))
+        if np.mean(np.any(off, axis=0)) > 0.005:    # (the disc's rim may round apart)
+            return None
+    sun_power = float(np.mean(np.where(valid, np.array(w)[0], 0.0)))
+    sky_si = dr.zeros(mi.SurfaceInteraction3f, n)
+    sky_si.wi = -directions[0]
+    sky_power = float(np.mean(np.array(sky.eval(sky_si))[0])) * 4 * np.pi
+    share = sun_power / max(sun_power + sky_power, 1e-30)
+    return (sky, sun, share, 'its sun') if share >= MIN_PEAK_SHARE else None
 
 
 def shadow_ray(si, ds: mi.DirectionSample3f, infinite) -> mi.Ray3f:
@@ -166,51 +285,59 @@ class LightRouting:
         cache_env = mode in ('auto', 'cache') and cache_enabled
         cache_area = mode == 'cache' and cache_enabled
         routes, exact, sampled, cached = [], [], [], []
+        env_sampled = env_cached = None      # the members standing for the environment
         for i, e in enumerate(emitters):
-            kind = e.class_name()
-            name = e.id() or f'emitter_{i}'
+            route = lambda how, why: routes.append(  # noqa: E731
+                Route(e.id() or f'emitter_{i}', e.class_name(), how, why))
             if is_delta(e):
                 if exact_ok:
                     exact.append(e)
-                    routes.append(Route(name, kind, 'exact', 'delta light: one shadow ray '
-                                                             'per sample'))
+                    route('exact', 'delta light: one shadow ray per sample')
                 else:
                     sampled.append(e)
-                    why = (f'{len(deltas)} delta lights > {MAX_EXACT}: sampled'
-                           if mode != 'sample' else "direct_light='sample'")
-                    routes.append(Route(name, kind, 'sampled', why))
+                    route('sampled', f'{len(deltas)} delta lights > {MAX_EXACT}: sampled'
+                          if mode != 'sample' else "direct_light='sample'")
             elif is_environment(e) and cache_env:
-                cached.append(e)
-                routes.append(Route(name, kind, 'cached', 'environment: escaping record '
-                                                          'rays gather it'))
+                split = split_environment(scene, e)
+                if split is None:
+                    cached.append(e)
+                    env_cached = e
+                    route('cached', 'environment: escaping record rays gather it')
+                else:
+                    smooth, peaked, share, what = split
+                    cached.append(smooth)
+                    sampled.append(peaked)
+                    env_cached, env_sampled = smooth, peaked
+                    route('cached', f'environment, smooth part ({1 - share:.1%} of its '
+                                    'power): escaping record rays gather it')
+                    route('sampled', f'environment, peaked part ({what}: {share:.1%} of its '
+                                     'power): sampled')
             elif cache_area and not is_environment(e):
                 cached.append(e)
-                routes.append(Route(name, kind, 'cached', "direct_light='cache': record rays "
-                                                          'that hit it gather it'))
+                route('cached', "direct_light='cache': record rays that hit it gather it")
             else:
-                if mode == 'sample':
-                    why = "direct_light='sample'"
-                elif is_environment(e):
-                    why = ('environment, sampled: no cache at this max_depth' if
-                           not cache_enabled else f"direct_light='{mode}'")
-                else:
-                    why = 'area light: stratified emitter and BSDF samples (MIS)'
+                if is_environment(e):
+                    env_sampled = e
                 sampled.append(e)
-                routes.append(Route(name, kind, 'sampled', why))
+                route('sampled', "direct_light='sample'" if mode == 'sample' else
+                      ('environment, sampled: no cache at this max_depth' if not cache_enabled
+                       else f"direct_light='{mode}'") if is_environment(e) else
+                      'area light: stratified emitter and BSDF samples (MIS)')
         self.mode = mode
         self.routes = routes
         self.exact = exact
-        self.sampled = EmitterSet(scene, sampled, environment=not cache_env,
-                                  surface=not cache_area)
-        self.cached = EmitterSet(scene, cached, environment=cache_env, surface=cache_area)
-        self.at_hits = EmitterSet(scene, sampled + cached, environment=True, surface=True)
+        self.sampled = EmitterSet(sampled, env_sampled, surface=not cache_area)
+        self.cached = EmitterSet(cached, env_cached, surface=cache_area)
+        # At a record's hit every emitter not exact is sampled, as the scene has it
+        others = [e for e in emitters if not any(e is x for x in exact)]
+        self.at_hits = EmitterSet(others, scene.environment(), surface=True)
 
     @staticmethod
-    def none(scene: mi.Scene) -> 'LightRouting':
+    def none() -> 'LightRouting':
         """No light at all (``max_depth=1``: only emission seen directly)."""
         routing = LightRouting.__new__(LightRouting)
         routing.mode, routing.routes, routing.exact = 'none', [], []
-        routing.sampled = routing.cached = routing.at_hits = EmitterSet(scene, [], False, False)
+        routing.sampled = routing.cached = routing.at_hits = EmitterSet([])
         return routing
 
     def summary(self) -> list:
@@ -225,4 +352,4 @@ class LightRouting:
             return mi.Spectrum(0.0)
         emitter = si.emitter(scene, active)
         mine = mi.Bool(active) & self.cached.contains(emitter)
-        return dr.select(mine, emitter.eval(si, mine), 0.0)
+        return dr.select(mine, self.cached.eval(si, emitter, mine), 0.0)

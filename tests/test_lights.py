@@ -302,3 +302,48 @@ def test_merged_scene_shadows():
     ref = path_image(mi.load_dict(d, optimize=False), 256, max_depth=2)
     assert abs(ours.mean() - ref.mean()) < 0.01 * ref.mean()
     assert np.abs(blurred(ours, 4) - blurred(ref, 4)).max() < 0.05 * ref.max()
+
+
+def sky_with_sun(width=128):
+    """The smooth sky of sky_bitmap() plus a small disc 2000 times brighter
+    (a sun baked into the map, at 60 degrees from the zenith)."""
+    img = np.array(sky_bitmap(width))
+    h = width // 2
+    theta = ((np.arange(h) + 0.5) / h * np.pi)[:, None]
+    phi = ((np.arange(width) + 0.5) / width * 2 * np.pi)[None, :]
+    d = np.stack(np.broadcast_arrays(np.sin(theta) * np.cos(phi), np.cos(theta),
+                                     np.sin(theta) * np.sin(phi)), -1)
+    sun = np.array([np.sin(np.pi / 3), np.cos(np.pi / 3), 0.0])
+    img[d @ sun > np.cos(np.radians(3))] = 2000.0
+    return mi.Bitmap(img.astype(np.float32))
+
+
+@pytest.mark.parametrize('sky', ['envmap', 'sunsky'])
+def test_environment_with_a_sun_is_split(sky):
+    """An environment with a small bright peak (an envmap with a sun baked
+    in, or Mitsuba's `sunsky`) is split: the smooth part through the cache,
+    the peak (the sun) sampled per pixel.  The two parts sum to the
+    original, and a plane with a post casting a sun shadow matches `path`."""
+    emitter = {'type': 'envmap', 'bitmap': sky_with_sun()} if sky == 'envmap' else \
+        {'type': 'sunsky', 'sun_direction': [0.4, 0.3, 0.8]}
+    scene = mi.load_dict({
+        'type': 'scene', 'sky': emitter,
+        'ground': {'type': 'rectangle', 'to_world': T().scale(20), 'bsdf': diffuse()},
+        'post': {'type': 'cube', 'bsdf': diffuse(),
+                 'to_world': T().translate([0, 0, 1]) @ T().scale([0.2, 0.2, 1])},
+        'sensor': camera([0, -6, 3], [0, 0, 0.5], 32, up=(0, 0, 1))}, optimize=False)
+    routing = lights.LightRouting(scene)
+    assert [r.route for r in routing.routes] == ['cached', 'sampled']
+    smooth, peaked = routing.cached.environment, routing.sampled.environment
+    rng = np.random.default_rng(3)
+    d = mi.warp.square_to_uniform_sphere(mi.Point2f(rng.random((2, 4096)).astype(np.float32)))
+    si = mi.SurfaceInteraction3f()
+    si.wi = -d
+    env = scene.environment()
+    assert np.allclose(np.array(smooth.eval(si) + peaked.eval(si)), np.array(env.eval(si)),
+                       rtol=1e-4, atol=1e-5)
+    img = np.array(mi.render(scene, integrator=splat_integrator(hemisphere_samples=256),
+                             spp=16))
+    ref = path_image(scene, 1024)
+    assert abs(img.mean() - ref.mean()) < 0.02 * ref.mean()
+    assert np.abs(blurred(img, 4) - blurred(ref, 4)).mean() < 0.03 * ref.mean()
