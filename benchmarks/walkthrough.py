@@ -36,6 +36,8 @@ def main(argv=None):
     p.add_argument('--max-new-records', type=int, default=100)
     p.add_argument('--hemisphere-samples', type=int, default=1024)
     p.add_argument('--emitter-samples', type=int, default=1)
+    p.add_argument('--direct-supersampling', type=int, default=1,
+                   help='direct-light camera rays per sample (1: the frame rate first)')
     p.add_argument('--reference-spp', type=int, default=256)
     p.add_argument('--reference-res', type=int, default=64)
     args = p.parse_args(argv)
@@ -50,7 +52,8 @@ def main(argv=None):
     path = CameraPath.load(ROOT / 'scenes' / 'sponza_walkthrough.json')
     integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
                           'hemisphere_samples': args.hemisphere_samples,
-                          'emitter_samples': args.emitter_samples})
+                          'emitter_samples': args.emitter_samples,
+                          'direct_supersampling': args.direct_supersampling})
     walk = Walkthrough(scene, path, integ, max_new_records=args.max_new_records)
     times = path.times()
     t0 = time.perf_counter()

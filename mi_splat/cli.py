@@ -23,6 +23,10 @@ def _parser():
     r.add_argument('--res', type=int, help='resolution, for scenes with a "res" parameter')
     r.add_argument('--hemisphere-samples', type=int, help='rays per record')
     r.add_argument('--emitter-samples', type=int, help='direct-light samples per pixel sample')
+    r.add_argument('--direct-light', choices=('auto', 'exact', 'sample', 'cache'),
+                   help='light routing (default auto)')
+    r.add_argument('--direct-supersampling', type=int,
+                   help='direct-light camera rays per pixel sample (default 4)')
     r.add_argument('--max-depth', type=int, help='path depth (3: first bounce)')
     r.add_argument('--radiance-accuracy', type=float, help='accuracy of radiance records')
     r.add_argument('--hsh-order', help="HSH order of radiance records: 'auto' or a number")
@@ -43,6 +47,8 @@ def _parser():
     w.add_argument('--accuracy', type=float)
     w.add_argument('--hemisphere-samples', type=int)
     w.add_argument('--emitter-samples', type=int)
+    w.add_argument('--direct-supersampling', type=int, default=1,
+                   help='direct-light camera rays per sample (default 1: frame rate first)')
     w.add_argument('--reference-spp', type=int, default=256,
                    help='spp of the path renders the flicker is compared with (0: skip)')
     w.add_argument('--reference-res', type=int, default=64,
@@ -178,6 +184,7 @@ def _render(args) -> int:
     scene, integrator = _scene_and_integrator(
         args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
         emitter_samples=args.emitter_samples, max_depth=args.max_depth,
+        direct_light=args.direct_light, direct_supersampling=args.direct_supersampling,
         radiance_accuracy=args.radiance_accuracy, hsh_order=args.hsh_order)
 
     layers = integrator.render_layers(scene, seed=args.seed, spp=args.spp or 0)
@@ -205,7 +212,7 @@ def _walkthrough(args) -> int:
     path = CameraPath.load(args.path)
     scene, integrator = _scene_and_integrator(
         args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
-        emitter_samples=args.emitter_samples)
+        emitter_samples=args.emitter_samples, direct_supersampling=args.direct_supersampling)
     walk = Walkthrough(scene, path, integrator, max_new_records=args.max_new_records,
                        spp=args.spp)
     times = path.times(args.fps)
