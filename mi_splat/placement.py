@@ -85,15 +85,15 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             for kind, st in zip(kinds, state):
                 if st['done']:
                     continue
-                uncovered = kind.buffer.uncovered(kind.valid)
-                st['left'] = int(dr.count(uncovered)[0])
+                # (later passes touch few samples; the count is the width)
+                candidates = dr.compress(kind.buffer.uncovered(kind.valid))
+                st['left'] = dr.width(candidates)
                 allowed = kind.max_new - st['made']
                 if budget is not None:
                     allowed = min(allowed, budget - spent)
                 if st['left'] == 0 or passes >= max_passes or allowed <= 0:
                     st['done'] = True
                     continue
-                candidates = dr.compress(uncovered)   # later passes touch few samples
                 chosen = _pick(candidates, grid, max(1, int(cell)), passes)
                 if dr.width(chosen) > allowed:
                     chosen = _subset(chosen, allowed, passes)

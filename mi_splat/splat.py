@@ -26,6 +26,10 @@ W_MAX = 1e4               # weight cap: Eq. (2) is infinite at p = p_k, n = n_k
 BEHIND_TOLERANCE = 0.05   # fraction of a R_k a record may lie in front of p
 MAX_LANES = 1 << 30       # lanes of one splatting kernel launch
 FILL_TILES = (16, 64)     # tile sizes (pixels) of the hole-filling estimate
+# Plain atomics: 'Auto' chose per-thread copies of the whole buffer, and
+# zeroing and summing them cost as much as a placement pass's few splats
+# (Cornell box 256^2: splat 91 -> 79 ms, 1000^2: 577 -> 538 ms)
+SCATTER = dr.ReduceMode.Direct
 
 
 class SplatBuffer:
@@ -58,8 +62,9 @@ class SplatBuffer:
         accumulated weight, see :meth:`accumulated`) at ``sample``."""
         w = self.accumulated(w)
         for c in range(3):
-            dr.scatter_reduce(dr.ReduceOp.Add, self.E[c], w * value[c], sample, active)
-        dr.scatter_reduce(dr.ReduceOp.Add, self.w, w, sample, active)
+            dr.scatter_reduce(dr.ReduceOp.Add, self.E[c], w * value[c], sample, active,
+                              mode=SCATTER)
+        dr.scatter_reduce(dr.ReduceOp.Add, self.w, w, sample, active, mode=SCATTER)
 
     def eval(self):
         dr.eval(*self.E, self.w)

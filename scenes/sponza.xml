@@ -13,7 +13,7 @@
     <default name="res" value="512"/>
     <default name="spp" value="4"/>
     <default name="accuracy" value="0.1"/>
-    <default name="emitter_samples" value="4"/>
+    <default name="emitter_samples" value="1"/>
 
     <integrator type="radiance_cache_splat">
         <float name="accuracy" value="$accuracy"/>

@@ -16,7 +16,7 @@
     <default name="res" value="512"/>
     <default name="spp" value="4"/>
     <default name="accuracy" value="0.1"/>
-    <default name="emitter_samples" value="4"/>
+    <default name="emitter_samples" value="1"/>
     <default name="sky_scale" value="4.0"/>
 
     <integrator type="radiance_cache_splat">
