@@ -8,6 +8,7 @@
 #   ./run.sh bench-table1   the paper's Table 1 (Sibenik, Sponza) re-measured
 #   ./run.sh bench-glossy   the glossy Cornell box with the paper's radiance-caching settings
 #   ./run.sh bench-walkthrough  a progressive Sponza walkthrough (frames per second)
+#   ./run.sh bench-sun-sky  Sponza under a sun and a sky at 512^2, against path
 #   ./run.sh setup          only install: libLLVM >= 16, .venv, the package
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
@@ -55,5 +56,8 @@ case "$cmd" in
     bench-table1) setup; exec .venv/bin/python benchmarks/table1.py "$@" ;;
     bench-glossy) setup; exec .venv/bin/python benchmarks/cornell_glossy.py "$@" ;;
     bench-walkthrough) setup; exec .venv/bin/python benchmarks/walkthrough.py "$@" ;;
+    bench-sun-sky) setup; exec .venv/bin/python benchmarks/equal_error.py --scene sponza_sun_sky \
+                       --res 512 --accuracy 0.1 --ref-spp 4096 \
+                       --path-spp 16,32,64,128,256,512,1024 "$@" ;;
     *)     sed -n '2,12p' "$0"; exit 2 ;;
 esac

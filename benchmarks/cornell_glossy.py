@@ -29,15 +29,15 @@ def chart(result: dict, out: pathlib.Path):
     import matplotlib.ticker
     curve = result['path_curve']
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.loglog([c['seconds'] for c in curve], [c['relmse'] for c in curve], 'o-', color='k',
+    ax.loglog([c['seconds'] for c in curve], [c['relmse_net'] for c in curve], 'o-', color='k',
               label='path (max_depth=3), ' + ','.join(str(c['spp']) for c in curve) + ' spp')
-    ax.loglog([result['seconds']], [result['relmse']], 's', color='C3', markersize=9,
+    ax.loglog([result['seconds']], [result['relmse_net']], 's', color='C3', markersize=9,
               label=f"splat: order {result['harmonics']['order']}, a = {result['accuracy']}, "
                     f"radiance a = {result.get('radiance_accuracy')}")
-    ax.loglog([result['path_equal_error_s']], [result['relmse']], 'x', color='k')
+    ax.loglog([result['path_equal_error_s']], [result['relmse_net']], 'x', color='k')
     ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel('seconds (warm)')
-    ax.set_ylabel('relMSE')
+    ax.set_ylabel('relMSE less the reference\'s noise')
     ax.set_title(f"cornell_glossy {result['res']}: {result['speedup']:.1f}x at equal error")
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(fontsize=7)

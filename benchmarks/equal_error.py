@@ -105,13 +105,15 @@ def main(argv=None):
     for i in range(args.runs):
         integ.clear_cache()
         img, secs = timed_render(scene, integ, args.spp, seed=1 + i)
-        runs.append((secs, relmse(img, ref), dict(integ.stats)))
+        runs.append((secs, relmse(img, ref), dict(integ.stats), 1 + i))
     runs.sort(key=lambda r: r[0])
-    secs, err, stats = runs[len(runs) // 2]
+    secs, err, stats, seed = runs[len(runs) // 2]
     stage = {k: statistics.median(r[2]['seconds'][k] for r in runs)
              for k in stats['seconds']}
 
-    budget = None if args.no_budget else measure(scene, params, reference_pair, args.spp, seed=7)
+    # The budget of that very render (same seed: the same image)
+    budget = None if args.no_budget else measure(scene, params, reference_pair, args.spp,
+                                                 seed=seed)
 
     # ------------------------------- path ------------------------------------
     path = mi.load_dict({'type': 'path', 'max_depth': 3})

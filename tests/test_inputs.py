@@ -14,6 +14,7 @@ BAD = [
     ('min_radius', -1.0), ('max_radius', 1.0), ('emitter_samples', -1),
     ('bsdf_samples', -3), ('max_records', 0), ('max_passes', 0),
     ('placement', 'random'), ('gradients', 'yes'), ('direct_light', 'shadowmap'),
+    ('direct_supersampling', 0), ('direct_supersampling', 65), ('direct_supersampling', 1.5),
 ]
 
 

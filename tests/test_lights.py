@@ -347,3 +347,31 @@ def test_environment_with_a_sun_is_split(sky):
     ref = path_image(scene, 1024)
     assert abs(img.mean() - ref.mean()) < 0.02 * ref.mean()
     assert np.abs(blurred(img, 4) - blurred(ref, 4)).mean() < 0.03 * ref.mean()
+
+
+@pytest.mark.parametrize('rfilter', ['box', 'gaussian'])
+def test_direct_supersampling_antialiases_shadow_edges(rfilter):
+    """The direct light on four stratified camera rays per sample: the same
+    image on average, and its error at the sharp edges of a spot light's cone
+    and of point-light shadows falls well below one ray per sample's, with a
+    box and with a Gaussian filter (each ray developed at its own position)."""
+    d = {'type': 'scene', 'floor': {'type': 'rectangle', 'to_world': T().scale(5),
+                                    'bsdf': diffuse()},
+         'post': {'type': 'cube', 'bsdf': diffuse(),
+                  'to_world': T().translate([0.5, 0.3, 0.3]) @ T().scale(0.3)},
+         'spot': {'type': 'spot', 'cutoff_angle': 25, 'beam_width': 24.5,
+                  'to_world': T().look_at(origin=[0, 0, 3], target=[0, 0, 0], up=[0, 1, 0]),
+                  'intensity': {'type': 'rgb', 'value': 20.0}},
+         'lamp': {'type': 'point', 'position': [-1.5, 1.0, 2.0],
+                  'intensity': {'type': 'rgb', 'value': 6.0}},
+         'sensor': camera([0, -3, 4], [0, 0, 0], 48, fov=45)}
+    d['sensor']['film']['rfilter'] = {'type': rfilter}
+    scene = mi.load_dict(d, optimize=False)
+    ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=8192))
+    err = {}
+    for D in (1, 4):
+        img = np.array(mi.render(scene, integrator=splat_integrator(
+            max_depth=2, direct_supersampling=D), spp=4, seed=2))
+        assert abs(img.mean() - ref.mean()) < 0.01 * ref.mean()
+        err[D] = np.mean((img - ref) ** 2)
+    assert err[4] < 0.4 * err[1]
