@@ -49,7 +49,9 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
      * - hemisphere_samples
        - |int|
        - Rays per record, stratified as M x 2M cells (rounded to that shape).
-         (Default: 1024)
+         The default was chosen on the speed-against-accuracy chart of the
+         sun-and-sky Sponza (``docs/charts/sponza_sun_sky_512.png``).
+         (Default: 512)
 
      * - min_radius
        - |float|
@@ -185,7 +187,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
             'type': 'radiance_cache_splat',
             'accuracy': 0.15,
-            'hemisphere_samples': 1024
+            'hemisphere_samples': 512
     """
 
     def __init__(self, props=mi.Properties()):
@@ -194,7 +196,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.max_depth = _number(props, 'max_depth', 3, int, lo=-1)
         if self.max_depth == 0:
             raise ValueError("radiance_cache_splat: 'max_depth' must be -1 (infinite) or >= 1")
-        self.hemisphere_samples = _number(props, 'hemisphere_samples', 1024, int, lo=8)
+        self.hemisphere_samples = _number(props, 'hemisphere_samples', 512, int, lo=8)
         self.min_radius = _number(props, 'min_radius', 2.0, float, lo=0.0, lo_open=True)
         self.max_radius = _number(props, 'max_radius', 64.0, float, lo=self.min_radius)
         self.gradients = _flag(props, 'gradients', True)
@@ -568,10 +570,10 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             cache, radiance = RecordCache(), RadianceCache()
             if len(self.cache):
                 cache.append(self._compute_records(scene, points(self.cache.records),
-                                                   ('recompute', seed), settings)[0])
+                                                   (-1, int(seed), 0), settings)[0])
             if len(self.radiance_cache):
                 radiance.append(self._compute_radiance_records(
-                    scene, points(self.radiance_cache.records), ('recompute', seed, 1),
+                    scene, points(self.radiance_cache.records), (-1, int(seed), 0, 1),
                     settings)[0])
         return cache, radiance
 

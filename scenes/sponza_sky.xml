@@ -3,11 +3,11 @@
   Sponza atrium (66,454 triangles) lit only by a sky environment map through
   its open roof: the stand-in for the paper's environment-lit Castle.
 
-  Tests environment lighting end to end: the sky is direct light at every
-  shaded point (sampled there), and reaches the records only as the light
-  reflected at their hemisphere hits; a hemisphere ray that escapes through
-  the roof adds nothing to a record. The sky map was baked from Mitsuba's
-  sunsky emitter (envmaps/sunsky_generated_1k.exr, y-up).
+  Tests environment lighting end to end: the map's smooth sky goes through
+  the cache (record rays that escape through the roof gather it), its sun
+  (the texels over 20x the map's mean, 62% of its power) is split off and
+  sampled per pixel. The sky map was baked from Mitsuba's sunsky emitter
+  (envmaps/sunsky_generated_1k.exr, y-up).
   Model: Sponza Atrium by Marko Dabrovic; UVs and crack fixes by Kenzie Lamar
   (Vicarious Visions); see meshes/sponza_copyright.txt. Face normals are used
   (some smooth normals of the pillars face away from the camera).

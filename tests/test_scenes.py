@@ -23,7 +23,8 @@ def test_scene_renders(path):
 
 def test_the_paper_scenes_are_there():
     names = {p.stem for p in FILES}
-    assert {'cornell_box', 'cornell_glossy', 'sponza', 'sibenik', 'sponza_sky'} <= names
+    assert {'cornell_box', 'cornell_glossy', 'sponza', 'sibenik', 'sponza_sky',
+            'sponza_sun_sky'} <= names
     tris = {name: sum(s.face_count() for s in
                       mi.load_file(str(SCENES / f'{name}.xml'), res=8).shapes()
                       if hasattr(s, 'face_count'))

@@ -117,10 +117,7 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
             st = integrator.stats
             row = dict(method='radiance_cache_splat', accuracy=a, hemisphere_samples=hs,
                        spp=spp, emitter_samples=es, records=st['records'], rays=st['rays'])
-            if config.budget:
-                from .budget import measure
-                parts = measure(scene, params, pair, spp, seed=2).parts
-                row.update({f'budget_{p}': parts[p] for p in BUDGET_PARTS})
+            row['params'] = params
             key = (hs, spp, es, a)
         err = relmse(img, ref)
         row.update(seconds=secs, compile_seconds=max(0.0, cold - secs), relmse=err,
@@ -129,6 +126,15 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
         result.rows.append(row)
         if keep_images:
             result.images[(method, key)] = img
+    if config.budget:
+        # After all timed renders: a budget's rich records and supersampled
+        # renders leave memory and caches that slowed the next timed render
+        # by up to 2x when interleaved
+        from .budget import measure
+        splat_rows = [r for r in result.rows if r['method'] == 'radiance_cache_splat']
+        for row in progress(splat_rows, desc='budgets', enabled=show_progress):
+            parts = measure(scene, row['params'], pair, row['spp'], seed=2).parts
+            row.update({f'budget_{p}': parts[p] for p in BUDGET_PARTS})
     return result
 
 
