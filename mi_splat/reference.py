@@ -81,11 +81,18 @@ class Reference:
 
 
 def scene_text_key(scene_file) -> bytes:
-    """The scene file's bytes without its ``<integrator>`` element (a path
-    reference does not depend on the integrator the scene names)."""
+    """What a path reference of the scene file depends on: its text without
+    comments, without its ``<integrator>`` element, and without the
+    ``<default>`` parameters only that element used (a path reference does
+    not depend on the integrator the scene names, nor on its settings)."""
     text = pathlib.Path(scene_file).read_text()
+    text = re.sub(r'<!--.*?-->', '', text, flags=re.S)
     text = re.sub(r'<integrator\b.*?(</integrator>|/>)', '', text, flags=re.S)
-    return text.encode()
+
+    def default(match):
+        return match.group(0) if f'${match.group(1)}' in text else ''
+    text = re.sub(r'<default\s+name="([^"]+)"[^>]*/>', default, text)
+    return '\n'.join(line.rstrip() for line in text.splitlines() if line.strip()).encode()
 
 
 def reference_key(scene_file, res: int, spp: int, max_depth: int) -> str:

@@ -84,3 +84,23 @@ def test_budget_command_prints_json(tmp_path):
     assert sum(out['parts'].values()) == pytest.approx(out['total'], rel=1e-9)
     for stage in ('gbuffer', 'records', 'splat', 'direct', 'total'):
         assert stage in out['seconds']
+
+
+def test_reference_key_follows_what_path_renders(tmp_path):
+    """The key of a cached reference ignores comments, the <integrator>
+    element and the defaults only it uses, and follows everything else."""
+    from mi_splat.reference import reference_key
+    base = (SCENES / 'sponza_sun_sky.xml').read_text()
+    variants = {
+        'same': base.replace('<default name="accuracy" value="0.1"/>',
+                             '<default name="accuracy" value="0.3"/>\n<!-- a note -->'),
+        'other_sky': base.replace('<default name="sky" value="2.0"/>',
+                                  '<default name="sky" value="3.0"/>'),
+    }
+    keys = {}
+    for name, text in {'base': base, **variants}.items():
+        path = tmp_path / name / 'sponza_sun_sky.xml'
+        path.parent.mkdir()
+        path.write_text(text)
+        keys[name] = reference_key(path, 64, 256, 3)
+    assert keys['same'] == keys['base'] and keys['other_sky'] != keys['base']
