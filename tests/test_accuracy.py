@@ -2,9 +2,11 @@
 
 The reference (tests/data/cornell_box_128_path3_16384spp.npy) is Mitsuba's
 path tracer at 16384 spp, made by tests/data/make_references.py; its own
-noise is about 1e-5 in relMSE.  Measured (llvm_ad_rgb, seed 0): relMSE 1.25e-3
-at a = 0.3, 0.98e-3 at a = 0.15, 0.89e-3 at a = 0.1; about 0.6e-3 of it is
-direct-light noise at 16 spp x 8 emitter samples.
+noise is about 1e-5 in relMSE.  Measured (llvm_ad_rgb, seed 0, 16 spp x 8
+emitter samples stratified across the pixel, 4 direct-light rays per sample):
+relMSE 6.8e-4 at a = 0.3, 4.0e-4 at a = 0.15, 2.2e-4 at a = 0.1 (before the
+direct light was stratified: 1.25e-3, 0.98e-3, 0.89e-3, about 0.6e-3 of it
+direct-light noise).
 """
 
 import numpy as np
@@ -14,7 +16,7 @@ from conftest import DATA, SCENES, cornell, relmse, splat_integrator
 
 import mitsuba as mi
 
-BOUND = 1.5e-3
+BOUND = 7e-4
 
 
 @pytest.fixture(scope='module')
@@ -55,11 +57,12 @@ def test_indirect_is_the_cached_part(reference):
 # ----------------------------------------------------------------------------
 # Reference: tests/data/cornell_glossy_128_path3_16384spp.npy.  Measured
 # (llvm_ad_rgb, seed 0, 16 spp x 8 emitter samples, 512 rays per record,
-# auto order 7): relMSE 1.02e-3 in all at radiance_accuracy 0.2; on the
-# glossy wall 0.99e-3, 0.68e-3, 0.63e-3 at radiance_accuracy 0.4, 0.2, 0.1,
-# and 5.2e-3 with its glossy indirect light left out.
+# auto order 7): relMSE 4.1e-4 in all at radiance_accuracy 0.2; on the
+# glossy wall 4.2e-4, 2.5e-4, 2.1e-4 at radiance_accuracy 0.4, 0.2, 0.1
+# (82, 236, 425 radiance records), and 4.6e-3 with its glossy indirect light
+# left out.
 
-GLOSSY_BOUND = 1.5e-3
+GLOSSY_BOUND = 7e-4
 
 
 @pytest.fixture(scope='module')
