@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # mi_splat: one entry point that sets itself up on a fresh Debian/Ubuntu machine.
 #
-#   ./run.sh demo [ARGS]    render scenes/cornell_box.xml to out/cornell_box.{exr,png}
+#   ./run.sh demo [ARGS]    render scenes/cornell_box.xml to out/cornell_box.{exr,png} and
+#                           out/cornell_box_vs_path.png (path at equal time)
 #                           (ARGS go to `python -m mi_splat render`, e.g. --res 1000)
 #   ./run.sh test [ARGS]    run the test suite (ARGS go to pytest)
 #   ./run.sh bench [ARGS]   run benchmarks/cornell_box.py
@@ -49,8 +50,8 @@ setup() {
 cmd=${1:-help}; shift || true
 case "$cmd" in
     setup) setup ;;
-    demo)  setup; exec .venv/bin/python -m mi_splat render scenes/cornell_box.xml \
-                       -o out/cornell_box.exr "$@" ;;
+    demo)  setup; exec .venv/bin/python -m mi_splat render scenes/cornell_box.xml --spp 16 \
+                       --weighting smooth --compare -o out/cornell_box.exr "$@" ;;
     test)  setup; exec .venv/bin/python -m pytest -q "$@" ;;
     bench) setup; exec .venv/bin/python benchmarks/cornell_box.py "$@" ;;
     bench-table1) setup; exec .venv/bin/python benchmarks/table1.py "$@" ;;

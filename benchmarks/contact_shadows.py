@@ -18,7 +18,6 @@ import json
 import pathlib
 
 import mitsuba as mi
-import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CROP = (0.58, 1.0, 0.58, 0.9)     # x0, x1, y0, y1 as fractions of the image: column bases

@@ -31,7 +31,8 @@ import mitsuba as mi
 import numpy as np
 
 from . import hsh
-from .gbuffer import NONE
+
+NONE = 0xFFFFFFFF   # material index of samples with no cached glossy lobe
 
 BINS = 64           # cos(theta_o) bins of a BRDF table
 CAPTURE = 0.95      # fraction of a lobe's energy an 'auto' order must keep
@@ -52,7 +53,7 @@ def lobe_table(bsdf, order: int, bins: int = BINS, n_theta: int = QUAD_THETA,
                n_phi: int = QUAD_PHI):
     """Cosine-type HSH coefficients of the glossy lobe for ``bins`` view
     directions: array (bins, nq, 3), nq = order (order + 1) / 2 in the order
-    of :func:`cos_index`, and the lobe's energy ``int rho^2`` per bin (bins, 3)."""
+    of the index l (l + 1) / 2 + m, and the lobe's energy ``int rho^2`` per bin (bins, 3)."""
     # cos(theta_o) nodes from grazing to normal incidence: at mu = 1 the lobe
     # is symmetric about the normal and its m > 0 terms vanish, so the
     # ill-defined azimuth of a view along the normal does not matter
@@ -84,10 +85,6 @@ def lm_cos(order: int):
             ls.append(l)
             ms.append(m)
     return np.array(ls), np.array(ms)
-
-
-def cos_index(l: int, m: int) -> int:
-    return l * (l + 1) // 2 + m
 
 
 def captured(coeffs, energy, order: int) -> float:
@@ -177,6 +174,22 @@ class GlossyMaterials:
             self.orders = mi.UInt32(np.array([m.order for m in self.cached], np.uint32))
         else:
             self.tables, self.orders = mi.Float(0.0), mi.UInt32(0)
+        self._tilt = {}
+
+    def tilt_table(self, order: int):
+        """The HSH tilt table of ``order`` (:class:`mi_splat.hsh.TiltTable`,
+        built once per process) and its Dr.Jit arrays for the kernels: the
+        flat table, the block structure (per block-order row: first column,
+        column count) and the permutation from block order to index order."""
+        if order not in self._tilt:
+            t = hsh.tilt_table(order)
+            n2 = hsh.count(order)
+            lo = np.where(np.arange(n2) < t.n_cos, 0, t.n_cos).astype(np.uint32)
+            width = np.where(np.arange(n2) < t.n_cos, t.n_cos, n2 - t.n_cos).astype(np.uint32)
+            self._tilt[order] = (t, mi.Float(t.table.astype(np.float32).ravel()),
+                                 mi.UInt32(lo), mi.UInt32(width),
+                                 mi.UInt32(t.perm.astype(np.uint32)))
+        return self._tilt[order]
 
     @staticmethod
     def of(scene: mi.Scene, hsh_order, max_order: int) -> 'GlossyMaterials':

@@ -30,8 +30,16 @@ def _parser():
     r.add_argument('--max-depth', type=int, help='path depth (3: first bounce)')
     r.add_argument('--radiance-accuracy', type=float, help='accuracy of radiance records')
     r.add_argument('--hsh-order', help="HSH order of radiance records: 'auto' or a number")
+    r.add_argument('--weighting', choices=('paper', 'smooth'),
+                   help="'smooth': no seams at the edges of records' spheres")
     r.add_argument('--seed', type=int, default=0)
     r.add_argument('--records', help='also save the record cache (.npz)')
+    r.add_argument('--compare', action='store_true',
+                   help='also render path at equal time and write <output>_vs_path.png '
+                        '(both images, their error maps and relMSE against a cached '
+                        'path reference)')
+    r.add_argument('--ref-spp', type=int, default=1024,
+                   help='samples per pixel of the reference for --compare')
 
     w = sub.add_parser('walkthrough', help='render a camera path progressively (Section 6.2)')
     w.add_argument('scene', help='Mitsuba XML scene file')
@@ -179,28 +187,82 @@ def _scene_and_integrator(args, **overrides):
 
 
 def _render(args) -> int:
-    from .io import write_exr, write_png
+    import mitsuba as mi
+
+    from .io import write_png
+    from .settings import AOV_LAYERS
 
     scene, integrator = _scene_and_integrator(
         args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
         emitter_samples=args.emitter_samples, max_depth=args.max_depth,
         direct_light=args.direct_light, direct_supersampling=args.direct_supersampling,
-        radiance_accuracy=args.radiance_accuracy, hsh_order=args.hsh_order)
+        radiance_accuracy=args.radiance_accuracy, hsh_order=args.hsh_order,
+        weighting=args.weighting, aovs=','.join(AOV_LAYERS))
 
-    layers = integrator.render_layers(scene, seed=args.seed, spp=args.spp or 0)
+    # Every layer as an AOV of the film, written by Mitsuba's own EXR writer
+    image = mi.render(scene, integrator=integrator, seed=args.seed, spp=args.spp or 0)
     out = pathlib.Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_exr(out, layers)
+    scene.sensors()[0].film().bitmap().write(str(out))
     png = out.with_suffix('.png')
-    write_png(png, layers['rgb'])
+    write_png(png, image.numpy()[..., :3])
     if args.records:
         integrator.cache.save(args.records)
     stats = integrator.stats
-    print(f'{args.scene}: {layers["rgb"].shape[1]}x{layers["rgb"].shape[0]}, '
+    print(f'{args.scene}: {image.shape[1]}x{image.shape[0]}, '
           f'{stats["samples"]} samples, accuracy {integrator.accuracy}')
     print(json.dumps(stats, indent=2, default=float))
     print(f'wrote {out} and {png}')
+    if args.compare:
+        _compare(args, scene, integrator, out.with_name(out.stem + '_vs_path.png'))
     return 0
+
+
+def _compare(args, scene, integrator, path):
+    """radiance_cache_splat against Mitsuba's path at equal (warm) time,
+    both scored against a cached path reference: a side-by-side PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import mitsuba as mi
+
+    from .evaluation.metrics import relmse, relmse_map
+    from .evaluation.sweep import timed_render
+    from .io import to_srgb8
+    from .reference import reference
+
+    sensor = scene.sensors()[0]
+    spp = args.spp or sensor.sampler().sample_count()
+    res = int(sensor.film().size()[0])
+    ref = reference(args.scene, res, spp=args.ref_spp)
+    integrator.clear_cache()                    # warm, but placing every record again
+    ours, t_ours = timed_render(scene, integrator, spp, args.seed + 1)
+    ours = ours[..., :3]
+    path_int = mi.load_dict({'type': 'path', 'max_depth': integrator.max_depth})
+    timed_render(scene, path_int, 1, 0)         # compile
+    _, t1 = timed_render(scene, path_int, 4, 0)
+    path_spp = max(1, int(round(4 * t_ours / t1)))
+    theirs, t_path = timed_render(scene, path_int, path_spp, args.seed + 2)
+    rows = [('radiance_cache_splat', ours, t_ours, f'{spp} spp'),
+            ('path', theirs, t_path, f'{path_spp} spp')]
+    fig, axes = plt.subplots(2, 2, figsize=(8, 8.4))
+    for col, (name, img, secs, what) in enumerate(rows):
+        e = relmse(img, ref.image)
+        axes[0, col].imshow(to_srgb8(img))
+        axes[0, col].set_title(f'{name}, {what}: {secs:.2f} s\nrelMSE {e:.2e}', fontsize=9)
+        axes[1, col].imshow(relmse_map(img, ref.image), cmap='magma', vmin=0, vmax=0.05)
+        axes[1, col].set_title('relative squared error (0 to 0.05)', fontsize=9)
+        print(f'{name}: {what}, {secs:.2f} s warm, relMSE {e:.3e}')
+    print(f'(the {args.ref_spp}-spp reference\'s own noise: relMSE {ref.noise():.1e})')
+    for ax in axes.ravel():
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(f'{pathlib.Path(args.scene).name} at {res}^2, equal time, against '
+                 f'{args.ref_spp}-spp path', fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    print(f'wrote {path}')
 
 
 def _walkthrough(args) -> int:

@@ -1,4 +1,10 @@
-"""Film development: per-sample values to a normalised (H, W, C) image.
+"""Film development: per-sample layers to normalised images, and to the film.
+
+:data:`LAYERS` is the one list of the layers a render makes (name, channel
+count); :func:`develop_layers` develops any of them in one pass,
+:func:`channel_names` names their channels as Mitsuba's AOVs are named, and
+:func:`to_film` puts the result into the film so that ``film.bitmap()``
+holds it (and ``Bitmap.write`` writes it).
 
 The samples of the G-buffer and the direct-light stage's own camera rays
 (``direct_supersampling``) are developed with the film's reconstruction
@@ -13,6 +19,22 @@ from __future__ import annotations
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
+
+# name: channels.  'rgb' the image; 'direct' the visible emission and direct
+# light; 'indirect' the cached bounce (diffuse and glossy); 'glossy' its
+# glossy part (radiance records and traced lobes); 'irradiance' the
+# normalised irradiance splat buffer; 'weight' the sum of record weights;
+# 'records' record centres projected to pixels, counted (per pixel, not
+# developed from samples).
+LAYERS = {'rgb': 3, 'direct': 3, 'indirect': 3, 'glossy': 3, 'irradiance': 3,
+          'weight': 1, 'records': 1}
+RAY_LAYERS = ('rgb', 'direct')   # the layers the direct light's own rays add to
+
+
+def channel_names(name: str) -> list:
+    """The channels of layer ``name``: ``<name>.R/G/B``, or ``<name>``."""
+    return [f'{name}.{c}' for c in 'RGB'] if LAYERS[name] == 3 else [name]
 
 
 def _block_mean(film: mi.Film, pos: mi.Point2f, channels: list) -> mi.TensorXf:
@@ -53,12 +75,57 @@ def develop_image(film: mi.Film, grid, pos: mi.Point2f, channels: list,
     return image
 
 
-def to_film(film: mi.Film, image: mi.TensorXf) -> mi.TensorXf:
-    """Put a normalised (H, W, C) image (C: the film's channels without the
-    weight) into ``film`` and develop it, so that ``film.bitmap()`` holds it."""
+def develop_layers(film: mi.Film, grid, gb, layers: dict, names, alpha: bool = False,
+                   records=None) -> mi.TensorXf:
+    """The layers ``names`` (in that order; see :data:`LAYERS`) of one
+    render's per-sample ``layers`` as one normalised (H, W, C) image, with
+    the film's filter; ``alpha`` adds the alpha channel after ``rgb``;
+    ``records()`` gives the (H, W, 1) NumPy image of the ``records`` layer."""
+    rays = layers.get('direct_rays')
+    channels, ray_channels = [], []
+    for name in names:
+        if name == 'records':
+            continue
+        v = layers[name]
+        parts = [v.x, v.y, v.z] if LAYERS[name] == 3 else [v]
+        channels += parts
+        if rays is not None:
+            Ld = rays[0]
+            ray_channels += [Ld.x, Ld.y, Ld.z] if name in RAY_LAYERS else \
+                [mi.Float(0.0)] * len(parts)
+        if name == 'rgb' and alpha:
+            channels.append(dr.select(gb.hit, 1.0, 0.0))
+            ray_channels += [mi.Float(0.0)] if rays is not None else []
+    image = develop_image(film, grid, gb.pos, channels,
+                          (ray_channels, rays[1]) if rays is not None else None)
+    if 'records' not in names:
+        return image
+    # (a per-pixel count, joined on the host)
+    at = list(names).index('records')
+    before = sum(LAYERS[n] for n in names[:at]) + (1 if alpha and 'rgb' in names[:at] else 0)
+    img = np.array(image).reshape(image.shape)
+    return mi.TensorXf(np.concatenate([img[..., :before], records(), img[..., before:]], -1))
+
+
+def split_layers(image, names, alpha: bool = False) -> dict:
+    """NumPy (H, W, C) images per layer of an image made by
+    :func:`develop_layers`."""
+    img, out, c = np.array(image).reshape(image.shape), {}, 0
+    for name in names:
+        out[name] = img[..., c:c + LAYERS[name]]
+        c += LAYERS[name] + (1 if name == 'rgb' and alpha else 0)
+    return out
+
+
+def to_film(film: mi.Film, image: mi.TensorXf, base: int) -> mi.TensorXf:
+    """Put a normalised (H, W, C) image into ``film`` and develop it, so that
+    ``film.bitmap()`` holds it: its first ``base`` channels are the film's
+    own (RGB or RGBA), the rest its AOVs (``film.prepare``'s names); the
+    film's weight channel goes between them."""
     h, w, C = image.shape
     ones = dr.full(mi.Float, 1.0, h * w)
-    data = mi.TensorXf(dr.ravel(mi.ArrayXf([image[..., c].array for c in range(C)] + [ones])),
+    cols = [image[..., c].array for c in range(C)]
+    data = mi.TensorXf(dr.ravel(mi.ArrayXf(cols[:base] + [ones] + cols[base:])),
                        shape=(h, w, C + 1))
     film.put_block(mi.ImageBlock(tensor=data, offset=film.crop_offset(), rfilter=film.rfilter()))
     return film.develop()

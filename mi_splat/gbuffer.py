@@ -12,10 +12,9 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
+from .brdf import NONE
 from .soa import SoA
 from .strata import APERTURE, PIXEL
-
-NONE = 0xFFFFFFFF   # material index of samples with no cached glossy lobe
 
 
 @dataclass(frozen=True)
@@ -33,10 +32,6 @@ class SampleGrid:
     origin: tuple       # absolute film pixel of grid pixel (0, 0)
     crop_offset: tuple  # film crop window, for the sensor's sample space
     crop_size: tuple
-
-    @property
-    def pixels(self) -> int:
-        return self.width * self.height
 
     @property
     def count(self) -> int:

@@ -247,3 +247,10 @@ class TiltTable:
         Tb = (1 - f) * self.table[i] + f * self.table[i + 1]
         inv = np.argsort(self.perm)
         return Tb[inv][:, inv]
+
+
+@lru_cache(maxsize=None)
+def tilt_table(order: int) -> TiltTable:
+    """The :class:`TiltTable` of ``order``, built once per process (host data:
+    3.6 s at order 10)."""
+    return TiltTable(order)

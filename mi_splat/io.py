@@ -1,36 +1,13 @@
-"""Writing results: multi-channel EXR (OpenEXR) and tonemapped PNG."""
+"""Reading EXR files channel by channel (the OpenEXR package: Mitsuba's
+``Bitmap`` reads a multichannel EXR as one interleaved array, without its
+channel names in NumPy form), tonemapped PNG, video.  Multichannel EXRs are
+written by Mitsuba itself: ``film.bitmap().write(path)``."""
 
 from __future__ import annotations
 
 import pathlib
 
 import numpy as np
-
-LAYER_ORDER = ('rgb', 'direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
-
-
-def write_exr(path, layers: dict):
-    """Write (H, W, C) float images as one EXR: ``rgb`` as R, G, B, other
-    3-channel layers as ``<name>.R/G/B``, 1-channel layers as ``<name>``."""
-    import OpenEXR
-
-    channels = {}
-    for name in sorted(layers, key=lambda n: LAYER_ORDER.index(n) if n in LAYER_ORDER else 99):
-        img = np.asarray(layers[name], dtype=np.float32)
-        if img.ndim == 2:
-            img = img[..., None]
-        if img.shape[-1] == 3:
-            prefix = '' if name == 'rgb' else f'{name}.'
-            for c, suffix in enumerate('RGB'):
-                channels[prefix + suffix] = np.ascontiguousarray(img[..., c])
-        elif img.shape[-1] == 1:
-            channels[name] = np.ascontiguousarray(img[..., 0])
-        else:
-            raise ValueError(f'write_exr: layer {name!r} has {img.shape[-1]} channels')
-    header = {'compression': OpenEXR.ZIP_COMPRESSION, 'type': OpenEXR.scanlineimage}
-    # OpenEXR replaces the arrays in the dict it is given: hand it a copy
-    with OpenEXR.File(header, dict(channels)) as f:
-        f.write(str(path))
 
 
 def read_exr(path) -> dict:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass
-from typing import Callable
 
 import drjit as dr
 import mitsuba as mi
@@ -25,8 +24,6 @@ import numpy as np
 
 from .gbuffer import GBuffer, SampleGrid
 from .hemisphere import RecordPoints
-from .records import RecordSet
-from .splat import SplatBuffer
 
 SHRINK = 0.7            # cell size factor from one pass to the next
 PRIORITY_MUL = 2654435761  # odd: idx * PRIORITY_MUL mod 2^32 is a permutation
@@ -41,21 +38,11 @@ class PlacementResult:
     rays: int
 
 
-@dataclass
-class RecordKind:
-    """One kind of record that placement provides (irradiance records at
-    diffuse samples, radiance records at glossy ones).
-
-    ``buffer`` is the kind's splat buffer and ``valid`` the samples it must
-    cover; ``compute(points, pass_index) -> (records, rays)`` builds records
-    and ``splat_new(records)`` accumulates them into ``buffer``;
-    ``concat(parts)`` joins record sets; at most ``max_new`` are made."""
-    buffer: SplatBuffer
-    valid: mi.Bool
-    compute: Callable
-    splat_new: Callable
-    max_new: int
-    concat: Callable = RecordSet.concat
+# A kind of record during one render, as placement sees it
+# (mi_splat.pipeline.KindRun): ``uncovered()`` the samples it must still
+# cover, ``max_new`` the records it may add, ``add(points, pass_index) ->
+# (records, rays)`` computes records at points and splats them, and
+# ``concat(parts)`` joins record sets.
 
 
 def _points(gb: GBuffer, index) -> RecordPoints:
@@ -86,7 +73,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
                 if st['done']:
                     continue
                 # (later passes touch few samples; the count is the width)
-                candidates = dr.compress(kind.buffer.uncovered(kind.valid))
+                candidates = dr.compress(kind.uncovered())
                 st['left'] = dr.width(candidates)
                 allowed = kind.max_new - st['made']
                 if budget is not None:
@@ -102,8 +89,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
         if not work:
             break
         for kind, st, chosen in work:
-            records, r = kind.compute(_points(gb, chosen), passes)
-            kind.splat_new(records)
+            records, r = kind.add(_points(gb, chosen), passes)
             st['new'].append(records)
             st['made'] += len(records)
             st['rays'] += r
@@ -169,17 +155,16 @@ def place_sequential(gb: GBuffer, grid: SampleGrid, kinds: list) -> list:
     results = []
     for kind in kinds:
         new, rays, cursor = [], 0, 0
-        todo_mask = np.array(kind.buffer.uncovered(kind.valid), dtype=bool)
+        todo_mask = np.array(kind.uncovered(), dtype=bool)
         while len(new) < kind.max_new:
             todo = np.flatnonzero(todo_mask[cursor:])
             if todo.size == 0:
                 break
             cursor += int(todo[0])
-            records, r = kind.compute(_points(gb, dr.opaque(mi.UInt32, cursor, 1)), len(new))
-            kind.splat_new(records)
+            records, r = kind.add(_points(gb, dr.opaque(mi.UInt32, cursor, 1)), len(new))
             new.append(records)
             rays += r
-            todo_mask = np.array(kind.buffer.uncovered(kind.valid), dtype=bool)
+            todo_mask = np.array(kind.uncovered(), dtype=bool)
         results.append(PlacementResult(kind.concat(new), len(new),
                                        int(np.count_nonzero(todo_mask)), rays))
     return results

@@ -28,42 +28,21 @@ per pair; ``w L_o`` (never negative) and ``w`` are scatter-added into a
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
 from . import brdf, hsh
-from .gbuffer import GBuffer, SampleGrid
 from .records import RadianceRecordSet
-from .splat import SplatBuffer, contributes, find_owner, project_boxes, record_weight
+from .splat import (SplatBuffer, SplatTarget, Weighting, contributes, find_owner,
+                    project_boxes, record_weight)
 
 FLAT_EPS = 1e-6            # 1 - n . n_k below which a pair is not tilted
 MAX_CANDIDATES = 1 << 24   # (record, sample) candidates per launch
 TILT_CHUNK = 1 << 17       # tilted pairs per launch (scratch: pairs x n^2 colours)
 
 
-@lru_cache(maxsize=None)
-def _tilt_matrices(order: int) -> hsh.TiltTable:
-    return hsh.TiltTable(order)
-
-
-@lru_cache(maxsize=None)
-def _tilt_table(order: int, variant: str):
-    """The tilt table of ``order`` as a flat Dr.Jit array (of ``variant``),
-    with the block structure (per block-order row: first column, column
-    count) and the permutation from block order to index order."""
-    t = _tilt_matrices(order)
-    n2 = hsh.count(order)
-    lo = np.where(np.arange(n2) < t.n_cos, 0, t.n_cos).astype(np.uint32)
-    width = np.where(np.arange(n2) < t.n_cos, t.n_cos, n2 - t.n_cos).astype(np.uint32)
-    return (t, mi.Float(t.table.astype(np.float32).ravel()), mi.UInt32(lo),
-            mi.UInt32(width), mi.UInt32(t.perm.astype(np.uint32)))
-
-
-def splat_radiance(records: RadianceRecordSet | None, gb: GBuffer, sensor: mi.Sensor,
-                   grid: SampleGrid, buffer: SplatBuffer, materials) -> dict:
+def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffer: SplatBuffer,
+                   weighting: Weighting, materials) -> dict:
     """Accumulate ``records`` into ``buffer`` (in place).  Returns the work
     done: candidate (record, sample) pairs, and the flat and tilted pairs
     that passed Eq. (3)."""
@@ -71,7 +50,8 @@ def splat_radiance(records: RadianceRecordSet | None, gb: GBuffer, sensor: mi.Se
     if records is None or len(records) == 0 or not materials.cached:
         return work
     K = len(records)
-    x0, y0, x1, y1, nonempty = project_boxes(records, sensor, grid, buffer.accuracy)
+    gb, grid = target.gb, target.grid
+    x0, y0, x1, y1, nonempty = project_boxes(records, target.sensor, grid, weighting.accuracy)
     bw = dr.select(nonempty, x1 - x0 + 1, 0)
     area = mi.UInt32(bw * dr.select(nonempty, y1 - y0 + 1, 0)) * grid.spp
     offsets = dr.prefix_sum(area)
@@ -80,7 +60,7 @@ def splat_radiance(records: RadianceRecordSet | None, gb: GBuffer, sensor: mi.Se
     work['candidates'] = total
     for start in range(0, total, MAX_CANDIDATES):
         n = min(MAX_CANDIDATES, total - start)
-        rec, sample, w, tilted = _pairs(records, gb, grid, buffer.accuracy, offsets,
+        rec, sample, w, tilted = _pairs(records, gb, grid, weighting.accuracy, offsets,
                                         (x0, y0, bw), start, n)
         dr.eval(rec, sample, w, tilted)
         flat = dr.compress(~tilted)
@@ -89,13 +69,13 @@ def splat_radiance(records: RadianceRecordSet | None, gb: GBuffer, sensor: mi.Se
         work['tilted'] += dr.width(tilt)
         if dr.width(flat) > 0:
             r, s, ww = [dr.gather(type(v), v, flat) for v in (rec, sample, w)]
-            buffer.add(s, ww, _eval_flat(records, gb, materials, r, s))
+            buffer.add(s, weighting.accumulated(ww), _eval_flat(records, gb, materials, r, s))
             buffer.eval()
         for t0 in range(0, dr.width(tilt), TILT_CHUNK):
             part = dr.gather(mi.UInt32, tilt, dr.arange(mi.UInt32, min(TILT_CHUNK,
                              dr.width(tilt) - t0)) + dr.opaque(mi.UInt32, t0))
             r, s, ww = [dr.gather(type(v), v, part) for v in (rec, sample, w)]
-            buffer.add(s, ww, _eval_tilted(records, gb, materials, r, s))
+            buffer.add(s, weighting.accumulated(ww), _eval_tilted(records, gb, materials, r, s))
             buffer.eval()
     buffer.eval()
     return work
@@ -204,7 +184,7 @@ def _eval_tilted(records, gb, materials, k, s):
     the pixel's frame."""
     order_r = records.order
     n2 = hsh.count(order_r)
-    table, T, blk_lo, blk_w, perm = _tilt_table(order_r, mi.variant())
+    table, T, blk_lo, blk_w, perm = materials.tilt_table(order_r)
     P = dr.width(k)
     frame, dp, wo, mat, order = _pair_setup(records, gb, materials, k, s)
     n = dr.gather(mi.Vector3f, gb.n, s)

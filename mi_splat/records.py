@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import os
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from .soa import SoA, from_numpy, nonempty, to_numpy
+from .soa import SoA
 
 
 class RecordSet(SoA):
@@ -40,147 +39,99 @@ class RecordSet(SoA):
         return {'p': mi.Point3f, 'n': mi.Vector3f, 'E': mi.Color3f, 'R': mi.Float,
                 'grad_r': mi.Matrix3f, 'grad_t': mi.Matrix3f}
 
-    @classmethod
-    def from_arrays(cls, arrays):
-        """Records from NumPy arrays shaped as :meth:`to_numpy` returns them."""
-        return cls.from_numpy(cls.types(), arrays)
 
-
-class _Cache:
-    """Records of one kind, persistent across renders (Algorithm 2 reuses
-    them from frame to frame); ``records`` is a record set or ``None``."""
-
-    KIND = None     # the record set class
-
-    def __init__(self, records=None):
-        self.records = records if records is not None and len(records) > 0 else None
-
-    def __len__(self) -> int:
-        return 0 if self.records is None else len(self.records)
-
-    def append(self, new):
-        """Add records (evaluated once, so later kernels only read them)."""
-        if new is None or len(new) == 0:
-            return
-        self.records = self.KIND.concat([self.records, new]).eval()
-
-    def clear(self):
-        self.records = None
-
-    def save(self, path: str | os.PathLike):
-        """Write the records to a NumPy ``.npz`` file."""
-        np.savez(path, **self.to_numpy())
-
-    @classmethod
-    def load(cls, path: str | os.PathLike):
-        """Read records written by :meth:`save` (for the current variant)."""
-        with np.load(path) as f:
-            arrays = {k: f[k] for k in f.files}
-        if arrays['R'].shape[0] == 0:
-            return cls()
-        return cls.from_numpy(arrays)
-
-
-class RecordCache(_Cache):
-    """The irradiance records of one scene (a :class:`RecordSet`)."""
-
-    KIND = RecordSet
-
-    def __repr__(self) -> str:
-        return f'RecordCache[{len(self)} records]'
-
-    def to_numpy(self) -> dict:
-        """Records as NumPy arrays: ``p``, ``n``, ``E`` (K, 3), ``R`` (K,),
-        ``grad_r``, ``grad_t`` (K, 3, 3), gradient rows per colour channel."""
-        if self.records is None:
-            shapes = {'p': (0, 3), 'n': (0, 3), 'E': (0, 3), 'R': (0,),
-                      'grad_r': (0, 3, 3), 'grad_t': (0, 3, 3)}
-            return {k: np.zeros(s, np.float32) for k, s in shapes.items()}
-        return self.records.to_numpy()
-
-    @classmethod
-    def from_numpy(cls, arrays: dict) -> 'RecordCache':
-        """Build a cache from arrays shaped as :meth:`to_numpy` returns them."""
-        return cls(RecordSet.from_arrays(arrays))
-
-
-class RadianceRecordSet:
+class RadianceRecordSet(SoA):
     """Radiance records (Krivanek et al. 2005) at glossy surfaces.
 
     Per record: position ``p``, normal ``n`` (its local frame is
     ``mi.Frame3f(n)``), harmonic-mean distance ``R``, and for each of the
     ``order^2`` HSH coefficients of the incoming radiance (RGB) its value and
     its translational gradient along the frame's two tangent axes (record-
-    local, like the Ward-Heckbert gradient it generalises).  Coefficients are
-    flat Float arrays indexed ``(record * order^2 + i) * 3 + channel``:
-    ``L``, ``grad_s``, ``grad_t``.
+    local, like the Ward-Heckbert gradient it generalises).  The coefficient
+    fields ``L``, ``grad_s``, ``grad_t`` are blocks of ``order^2 x 3`` floats
+    per record, indexed ``(record * order^2 + i) * 3 + channel``.
     """
 
     FIELDS = ('p', 'n', 'R', 'L', 'grad_s', 'grad_t')
+    BLOCKS = ('L', 'grad_s', 'grad_t')
+    META = ('order',)
 
-    def __init__(self, order, p, n, R, L, grad_s, grad_t):
-        self.order = int(order)
-        self.p, self.n, self.R, self.L, self.grad_s, self.grad_t = p, n, R, L, grad_s, grad_t
+    @staticmethod
+    def types():
+        return {'p': mi.Point3f, 'n': mi.Vector3f, 'R': mi.Float,
+                'L': mi.Float, 'grad_s': mi.Float, 'grad_t': mi.Float}
 
-    def __len__(self):
-        return dr.width(self.R)
-
-    def eval(self):
-        dr.eval(self.p, self.n, self.R, self.L, self.grad_s, self.grad_t)
-        return self
-
-    def to_numpy(self) -> dict:
-        K, n2 = len(self), self.order * self.order
-        return {'order': np.array(self.order),
-                'p': to_numpy(self.p).T.copy(), 'n': to_numpy(self.n).T.copy(),
-                'R': np.array(self.R),
-                'L': np.array(self.L).reshape(K, n2, 3),
-                'grad_s': np.array(self.grad_s).reshape(K, n2, 3),
-                'grad_t': np.array(self.grad_t).reshape(K, n2, 3)}
-
-    @classmethod
-    def from_numpy(cls, a: dict) -> 'RadianceRecordSet':
-        f = lambda v: np.ascontiguousarray(np.asarray(v, np.float32))  # noqa: E731
-        return cls(int(a['order']), from_numpy(mi.Point3f, f(a['p']).T),
-                   from_numpy(mi.Vector3f, f(a['n']).T),
-                   mi.Float(f(a['R'])), mi.Float(f(a['L']).ravel()),
-                   mi.Float(f(a['grad_s']).ravel()), mi.Float(f(a['grad_t']).ravel()))
-
-    @classmethod
-    def concat(cls, parts):
-        parts = nonempty(parts)
-        if len(parts) <= 1:
-            return parts[0] if parts else None
-        arrays = [p.to_numpy() for p in parts]
-        if len({int(a['order']) for a in arrays}) != 1:
-            raise ValueError('RadianceRecordSet.concat: records of different HSH orders')
-        out = {k: np.concatenate([a[k] for a in arrays]) for k in cls.FIELDS}
-        out['order'] = arrays[0]['order']
-        return cls.from_numpy(out)
+    def block_shape(self):
+        return (self.order * self.order, 3)
 
 
-class RadianceCache(_Cache):
-    """The radiance records of one scene (a :class:`RadianceRecordSet`)."""
+class RecordCache:
+    """Records of one kind, persistent across renders (Algorithm 2 reuses
+    them from frame to frame): ``records`` (a record set of ``RECORDS``'s
+    type, or ``None``) and the ``accuracy`` their radii were clamped for
+    (``None`` until the first records arrive).  Irradiance records by
+    default; :class:`RadianceCache` holds radiance records."""
 
-    KIND = RadianceRecordSet
+    RECORDS = RecordSet
+
+    def __init__(self, records=None, accuracy: float | None = None):
+        self.records = records if records is not None and len(records) > 0 else None
+        self.accuracy = accuracy
+
+    def __len__(self) -> int:
+        return 0 if self.records is None else len(self.records)
 
     def __repr__(self) -> str:
-        return f'RadianceCache[{len(self)} records, order {self.order}]'
+        return f'{type(self).__name__}[{len(self)} records, accuracy {self.accuracy}]'
+
+    def append(self, new, accuracy: float):
+        """Add records made for ``accuracy`` (evaluated once, so later
+        kernels only read them)."""
+        if new is None or len(new) == 0:
+            return
+        if self.accuracy is not None and len(self) and self.accuracy != accuracy:
+            raise ValueError(f'{type(self).__name__}: records for accuracy {accuracy} '
+                             f'cannot join records made for {self.accuracy}')
+        self.accuracy = accuracy
+        self.records = self.RECORDS.concat([self.records, new]).eval()
+
+    def clear(self):
+        self.records = None
+
+    def to_numpy(self) -> dict:
+        """The records as NumPy arrays (see the record set's ``to_numpy``);
+        irradiance records: ``p``, ``n``, ``E`` (K, 3), ``R`` (K,),
+        ``grad_r``, ``grad_t`` (K, 3, 3), gradient rows per colour channel."""
+        if self.records is None:
+            return self.RECORDS.empty(**{m: 0 for m in self.RECORDS.META}).to_numpy()
+        return self.records.to_numpy()
+
+    @classmethod
+    def from_numpy(cls, arrays: dict, accuracy: float | None = None):
+        """A cache from arrays shaped as :meth:`to_numpy` returns them."""
+        if arrays['R'].shape[0] == 0:
+            return cls(accuracy=accuracy)
+        return cls(cls.RECORDS.from_numpy(arrays), accuracy)
+
+    def save(self, path: str | os.PathLike):
+        """Write the records and their accuracy to a NumPy ``.npz`` file."""
+        np.savez(path, **self.to_numpy(), accuracy=np.nan if self.accuracy is None
+                 else self.accuracy)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike):
+        """Read records written by :meth:`save` (for the current variant)."""
+        with np.load(path) as f:
+            arrays = {k: f[k] for k in f.files}
+        accuracy = float(arrays.pop('accuracy', np.nan))
+        return cls.from_numpy(arrays, None if np.isnan(accuracy) else accuracy)
+
+
+class RadianceCache(RecordCache):
+    """The radiance records of one scene (a :class:`RadianceRecordSet`)."""
+
+    RECORDS = RadianceRecordSet
 
     @property
     def order(self) -> int:
         return 0 if self.records is None else self.records.order
-
-    @classmethod
-    def from_numpy(cls, arrays: dict) -> 'RadianceCache':
-        """Build a cache from arrays shaped as :meth:`to_numpy` returns them."""
-        return cls(RadianceRecordSet.from_numpy(arrays))
-
-    def to_numpy(self) -> dict:
-        if self.records is None:
-            return {'order': np.array(0), 'p': np.zeros((0, 3), np.float32),
-                    'n': np.zeros((0, 3), np.float32), 'R': np.zeros(0, np.float32),
-                    'L': np.zeros((0, 0, 3), np.float32),
-                    'grad_s': np.zeros((0, 0, 3), np.float32),
-                    'grad_t': np.zeros((0, 0, 3), np.float32)}
-        return self.records.to_numpy()

@@ -13,29 +13,46 @@ import numpy as np
 
 
 class SoA:
-    """A named set of Dr.Jit arrays that all have the same number of entries.
+    """A named set of Dr.Jit arrays with one entry per element.
 
-    Subclasses list their fields in ``FIELDS``; each field is a Dr.Jit array
-    (``Float``, ``Point3f``, ``Matrix3f``, ...).  The class itself is
-    variant-agnostic: field types are taken from the values it holds.
+    Subclasses list their fields in ``FIELDS`` and their Dr.Jit types in
+    ``types()`` (``Float``, ``Point3f``, ``Matrix3f``, ...).  A field named
+    in ``BLOCKS`` holds a fixed-size block of floats per element, flat
+    (element-major; ``block_shape()`` gives the block's NumPy shape).
+    ``META`` names plain values shared by all elements (e.g. an HSH order),
+    given to the constructor with the fields and kept by every operation.
     """
 
     FIELDS: tuple = ()
+    BLOCKS: tuple = ()
+    META: tuple = ()
 
     def __init__(self, **values):
-        missing = set(self.FIELDS) - set(values)
-        extra = set(values) - set(self.FIELDS)
+        names = set(self.FIELDS) | set(self.META)
+        missing, extra = names - set(values), set(values) - names
         if missing or extra:
             raise TypeError(f'{type(self).__name__}: missing fields {sorted(missing)}, '
                             f'unknown fields {sorted(extra)}')
-        for name in self.FIELDS:
+        for name in self.META + self.FIELDS:
             setattr(self, name, values[name])
+
+    @staticmethod
+    def types() -> dict:
+        raise NotImplementedError
+
+    def block_shape(self) -> tuple:
+        """NumPy shape of one element's block in the ``BLOCKS`` fields."""
+        return ()
+
+    def meta(self) -> dict:
+        return {name: getattr(self, name) for name in self.META}
 
     def items(self):
         return [(name, getattr(self, name)) for name in self.FIELDS]
 
     def __len__(self) -> int:
-        return dr.width(getattr(self, self.FIELDS[0]))
+        first = next(name for name in self.FIELDS if name not in self.BLOCKS)
+        return dr.width(getattr(self, first))
 
     def eval(self):
         """Evaluate all fields in one kernel launch and return ``self``."""
@@ -43,37 +60,43 @@ class SoA:
         return self
 
     def gather(self, index, active=True):
-        """The entries ``index`` of every field, as a new set of the same type."""
-        return type(self)(**{name: dr.gather(type(v), v, index, active)
-                             for name, v in self.items()})
-
-    def compress(self, mask):
-        """The entries where ``mask`` is set (order kept)."""
-        index = dr.compress(mask)
-        return self.gather(index), index
+        """The elements ``index``, as a new set of the same type."""
+        block = None
+        if self.BLOCKS:
+            size = int(np.prod(self.block_shape()))
+            block = dr.repeat(index, size) * size + \
+                dr.tile(dr.arange(type(index), size), dr.width(index))
+        return type(self)(**self.meta(), **{
+            name: dr.gather(type(v), v, block if name in self.BLOCKS else index, active)
+            for name, v in self.items()})
 
     @classmethod
     def concat(cls, parts):
-        """Concatenate sets of the same type entry-wise."""
+        """Concatenate sets of the same type (and the same ``META``)."""
         parts = nonempty(parts)
         if len(parts) <= 1:
             return parts[0] if parts else None
+        if any(p.meta() != parts[0].meta() for p in parts):
+            raise ValueError(f'{cls.__name__}.concat: parts differ in '
+                             f'{", ".join(cls.META)}')
         # Join on the host.  A Dr.Jit concatenation bakes the parts' sizes
         # into its kernel (and a concatenation of n arrays is one kernel with
         # n inputs): a cache growing by a few records per frame would compile
         # new kernels every frame.  Records are few; the copy costs little.
-        types = {name: type(v) for name, v in parts[0].items()}
         arrays = [p.to_numpy() for p in parts]
-        return cls.from_numpy(types, {name: np.concatenate([a[name] for a in arrays])
-                                      for name in cls.FIELDS})
+        return cls.from_numpy({**arrays[0], **{
+            name: np.concatenate([a[name] for a in arrays]) for name in cls.FIELDS}})
 
     def to_numpy(self) -> dict:
-        """Fields as NumPy arrays with the entry index first: ``(K,)``,
-        ``(K, 3)`` for vectors and colours, ``(K, 3, 3)`` for matrices."""
-        out = {}
+        """Fields as NumPy arrays with the element index first: ``(K,)``,
+        ``(K, 3)`` for vectors and colours, ``(K, 3, 3)`` for matrices,
+        ``(K, *block_shape())`` for blocks; ``META`` values as 0-d arrays."""
+        out = {name: np.array(v) for name, v in self.meta().items()}
         for name, v in self.items():
             a = to_numpy(v)
-            if a.ndim == 2:  # (3, K) -> (K, 3)
+            if name in self.BLOCKS:
+                a = a.reshape((len(self),) + self.block_shape())
+            elif a.ndim == 2:  # (3, K) -> (K, 3)
                 a = a.T
             elif a.ndim == 3:  # (3, 3, K) -> (K, 3, 3)
                 a = np.moveaxis(a, -1, 0)
@@ -81,17 +104,25 @@ class SoA:
         return out
 
     @classmethod
-    def from_numpy(cls, types: dict, arrays: dict):
-        """Inverse of :meth:`to_numpy`; ``types`` maps field names to Dr.Jit types."""
-        values = {}
+    def from_numpy(cls, arrays: dict):
+        """Inverse of :meth:`to_numpy`."""
+        types = cls.types()
+        values = {name: arrays[name].item() for name in cls.META}
         for name in cls.FIELDS:
             a = np.asarray(arrays[name], dtype=np.float32)
-            if a.ndim == 2:
+            if name in cls.BLOCKS:
+                a = a.ravel()
+            elif a.ndim == 2:
                 a = a.T
             elif a.ndim == 3:
                 a = np.moveaxis(a, 0, -1)
             values[name] = from_numpy(types[name], a)
         return cls(**values)
+
+    @classmethod
+    def empty(cls, **meta):
+        """A set of no elements."""
+        return cls(**meta, **{name: dr.zeros(t, 0) for name, t in cls.types().items()})
 
 
 def to_numpy(v) -> np.ndarray:

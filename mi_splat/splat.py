@@ -8,12 +8,14 @@ the column's rows inside the box and the samples of each pixel: it evaluates
 the weight (Eq. 2), tests it (Eq. 3), extrapolates the record with its
 gradients (Eq. 8) and scatter-adds ``w E'`` and ``w`` into the splat buffer.
 The tile indirection keeps the expansion cheap (a lane finds its pair with a
-shift; only the short (record, tile) list needs a binary search), and reading
-the record once per column rather than once per sample cut the kernel's time
-by half (0.22 s to 0.12 s for 20 M pairs at 1000 x 1000, 2 cores).
+shift; only the short (record, tile) list needs a binary search), and a lane
+reads its record once per column rather than once per sample
+(docs/design.md has the measurements behind these choices).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
@@ -26,41 +28,77 @@ W_MAX = 1e4               # weight cap: Eq. (2) is infinite at p = p_k, n = n_k
 BEHIND_TOLERANCE = 0.05   # fraction of a R_k a record may lie in front of p
 MAX_LANES = 1 << 30       # lanes of one splatting kernel launch
 FILL_TILES = (16, 64)     # tile sizes (pixels) of the hole-filling estimate
-# Plain atomics: 'Auto' chose per-thread copies of the whole buffer, and
-# zeroing and summing them cost as much as a placement pass's few splats
-# (Cornell box 256^2: splat 91 -> 79 ms, 1000^2: 577 -> 538 ms)
+# Plain atomics: on the LLVM backend 'Auto' makes per-thread copies of the
+# whole buffer for every splat call (docs/measurements.md, Small images)
 SCATTER = dr.ReduceMode.Direct
 
 
-class SplatBuffer:
-    """Per-sample sums of ``w E'`` (RGB) and of ``w`` (paper, Section 4.1).
+@dataclass(frozen=True)
+class Weighting:
+    """How a kind of record weighs its contributions: its accuracy a (Eq. 3:
+    a record counts at p if w_k(p) >= 1/a) and whether the accumulated
+    weight is ``w - 1/a`` (``smooth``) rather than ``w``: it then falls to
+    zero at the edge of a record's sphere instead of jumping from 1/a to 0
+    there, so the normalised image has no seams where a record's influence
+    ends (the discs that show in the indirect light with Eq. 2 as it
+    stands).  The test of Eq. (3) is the same either way."""
+    accuracy: float
+    smooth: bool = False
 
-    With ``smooth`` the accumulated weight is ``w - 1/a`` rather than ``w``:
-    it falls to zero at the edge of a record's sphere instead of jumping from
-    1/a to 0 there, so the normalised image has no seams where a record's
-    influence ends (the discs that show in the indirect light with Eq. 2 as
-    it stands).  The test of Eq. (3) is the same either way.
-    """
-
-    def __init__(self, count: int, accuracy: float, smooth: bool = False):
-        self.E = [dr.zeros(mi.Float, count) for _ in range(3)]
-        self.w = dr.zeros(mi.Float, count)
-        self.accuracy, self.smooth = accuracy, smooth
-        # A sample is covered once one record passes Eq. (3) there: its weight
-        # sum then reaches 1/a (or is positive, with smooth weights).
-        self.coverage = 1e-30 if smooth else 1.0 / accuracy
-
-    def uncovered(self, valid) -> mi.Bool:
-        """Eq. (10): valid samples that no record reaches yet."""
-        return valid & (self.w < self.coverage)
+    @property
+    def coverage(self) -> float:
+        """The weight sum at which a sample is covered: one record passing
+        Eq. (3) reaches 1/a (a positive sum, with smooth weights)."""
+        return 1e-30 if self.smooth else 1.0 / self.accuracy
 
     def accumulated(self, w):
         return w - 1.0 / self.accuracy if self.smooth else w
 
+    def covered(self, buffer: 'SplatBuffer', valid) -> mi.Bool:
+        return valid & (buffer.w >= self.coverage)
+
+    def uncovered(self, buffer: 'SplatBuffer', valid) -> mi.Bool:
+        """Eq. (10): valid samples that no record reaches yet."""
+        return valid & (buffer.w < self.coverage)
+
+
+@dataclass
+class SplatTarget:
+    """The samples records are splatted onto: the G-buffer, its sensor and
+    sample grid, and the bounding box (lo, hi) of each TILE x TILE pixel
+    tile's valid sample positions (empty boxes have lo > hi), for culling."""
+    gb: GBuffer
+    sensor: mi.Sensor
+    grid: SampleGrid
+    tiles: tuple
+
+    @staticmethod
+    def of(gb: GBuffer, sensor: mi.Sensor, grid: SampleGrid) -> 'SplatTarget':
+        ntx = (grid.width + TILE - 1) // TILE
+        nty = (grid.height + TILE - 1) // TILE
+        x, y = grid.pixel_of(dr.arange(mi.UInt32, grid.count))
+        tile = (y // TILE) * ntx + x // TILE
+        lo = dr.full(mi.Point3f, dr.inf, ntx * nty)
+        hi = dr.full(mi.Point3f, -dr.inf, ntx * nty)
+        for a in range(3):
+            dr.scatter_reduce(dr.ReduceOp.Min, lo[a], gb.p[a], tile, gb.valid)
+            dr.scatter_reduce(dr.ReduceOp.Max, hi[a], gb.p[a], tile, gb.valid)
+        dr.eval(lo, hi)
+        return SplatTarget(gb, sensor, grid, (lo, hi))
+
+
+class SplatBuffer:
+    """Per-sample sums of ``w E'`` (RGB) and of the accumulated weights
+    ``w`` (paper, Section 4.1); how weights accumulate is the kind's
+    :class:`Weighting`."""
+
+    def __init__(self, count: int):
+        self.E = [dr.zeros(mi.Float, count) for _ in range(3)]
+        self.w = dr.zeros(mi.Float, count)
+
     def add(self, sample, w, value, active=True):
-        """Scatter-add one contribution per lane: ``w value`` and ``w`` (the
-        accumulated weight, see :meth:`accumulated`) at ``sample``."""
-        w = self.accumulated(w)
+        """Scatter-add one contribution per lane: ``w value`` and ``w`` (an
+        accumulated weight, :meth:`Weighting.accumulated`) at ``sample``."""
         for c in range(3):
             dr.scatter_reduce(dr.ReduceOp.Add, self.E[c], w * value[c], sample, active,
                               mode=SCATTER)
@@ -76,14 +114,14 @@ class SplatBuffer:
         inv = dr.select(self.w > 0, dr.rcp(self.w), 0.0)
         return mi.Color3f(self.E[0] * inv, self.E[1] * inv, self.E[2] * inv)
 
-    def filled(self, valid, grid: SampleGrid) -> mi.Color3f:
-        """Eq. (1) where records cover a sample; elsewhere (a progressive
+    def filled(self, covered, valid, grid: SampleGrid) -> mi.Color3f:
+        """Eq. (1) where records cover a sample (``covered``); elsewhere
+        among the ``valid`` samples (a progressive
         frame whose record budget ran out, or a bound on records or passes)
         a hole-filling estimate: the mean of the covered samples in the
         sample's 16 x 16 pixel tile, else in its 64 x 64 tile, else in the
         whole image (zero only when no sample is covered at all)."""
         value = self.normalized()
-        covered = valid & (self.w >= self.coverage)
         hole = valid & ~covered
         if int(dr.count(hole)[0]) == 0:
             return value
@@ -208,14 +246,15 @@ def contributes(w, p, n, pk, nk, Rk, accuracy):
     return (w >= 1.0 / accuracy) & ~front
 
 
-def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: SampleGrid,
-          buffer: SplatBuffer) -> int:
+def splat(records: RecordSet | None, target: SplatTarget, buffer: SplatBuffer,
+          weighting: Weighting) -> int:
     """Accumulate ``records`` into ``buffer`` (in place); return the number of
     (record, sample) pairs in the records' tiles (the work enumerated)."""
     if records is None or len(records) == 0:
         return 0
     K = len(records)
-    accuracy = buffer.accuracy
+    gb, sensor, grid = target.gb, target.sensor, target.grid
+    accuracy = weighting.accuracy
     x0, y0, x1, y1, nonempty = project_boxes(records, sensor, grid, accuracy)
     tx0, ty0 = x0 // TILE, y0 // TILE
     ntx = dr.select(nonempty, x1 // TILE - tx0 + 1, 0)
@@ -238,7 +277,7 @@ def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: Sampl
     # Tile culling: keep the pairs whose sphere reaches the bounding box of
     # the tile's visible points (depth complexity: most of a record's box
     # shows surfaces far in front of or behind its sphere)
-    keep = _sphere_meets_tile(records, rec, tile_x, tile_y, tile_bounds(gb, grid),
+    keep = _sphere_meets_tile(records, rec, tile_x, tile_y, target.tiles,
                               (grid.width + TILE - 1) // TILE, accuracy)
     kept = dr.compress(keep)
     rec, tile_x, tile_y = [dr.gather(type(v), v, kept) for v in (rec, tile_x, tile_y)]
@@ -251,31 +290,10 @@ def splat(records: RecordSet | None, gb: GBuffer, sensor: mi.Sensor, grid: Sampl
     pairs_per_launch = max(1, MAX_LANES // TILE)
     for start in range(0, total, pairs_per_launch):
         n_pairs = min(pairs_per_launch, total - start)
-        _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y,
+        _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y,
                      (x0, y0, x1, y1), start, n_pairs)
     buffer.eval()
     return total * per_pair
-
-
-def tile_bounds(gb: GBuffer, grid: SampleGrid):
-    """Per TILE x TILE pixel tile of ``grid``: the bounding box (lo, hi) of
-    its valid samples' positions (empty boxes have lo > hi).  Computed once
-    per G-buffer and kept on it."""
-    cached = getattr(gb, '_tile_bounds', None)
-    if cached is not None:
-        return cached
-    ntx = (grid.width + TILE - 1) // TILE
-    nty = (grid.height + TILE - 1) // TILE
-    x, y = grid.pixel_of(dr.arange(mi.UInt32, grid.count))
-    tile = (y // TILE) * ntx + x // TILE
-    lo = dr.full(mi.Point3f, dr.inf, ntx * nty)
-    hi = dr.full(mi.Point3f, -dr.inf, ntx * nty)
-    for a in range(3):
-        dr.scatter_reduce(dr.ReduceOp.Min, lo[a], gb.p[a], tile, gb.valid)
-        dr.scatter_reduce(dr.ReduceOp.Max, hi[a], gb.p[a], tile, gb.valid)
-    dr.eval(lo, hi)
-    gb._tile_bounds = (lo, hi)
-    return lo, hi
 
 
 def _sphere_meets_tile(records, rec, tile_x, tile_y, bounds, ntx, accuracy):
@@ -309,12 +327,14 @@ def find_owner(offsets, count: int, q):
 
 
 @dr.syntax
-def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
+def _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y, box,
                  start, n_pairs):
     """One lane per (record, tile, pixel column): the record is read once, then
     the lane walks down the column's rows inside the box, and the samples of
     each pixel, accumulating every sample that passes Eq. (3)."""
-    spp = grid.spp
+    # (plain values in the symbolic loop: Dr.Jit would treat the dataclass
+    # as loop state)
+    spp, accuracy, accumulate = grid.spp, weighting.accuracy, weighting.accumulated
     lane = dr.arange(mi.UInt32, n_pairs * TILE)
     pair_local = lane // TILE
     pair = pair_local + dr.opaque(mi.UInt32, start)
@@ -346,5 +366,5 @@ def _splat_lanes(records, gb, grid, accuracy, buffer, rec, tile_x, tile_y, box,
         w = record_weight(p, n, pk, nk, Rk)                         # Eq. (2)
         active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
         E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
-        buffer.add(sample, w, E, active)
+        buffer.add(sample, accumulate(w), E, active)
         i += 1

@@ -2,6 +2,7 @@
 
 import mitsuba as mi
 import numpy as np
+import pytest
 
 from conftest import cornell, splat_integrator
 from mi_splat import RecordCache
@@ -65,3 +66,18 @@ def test_save_load_round_trip(tmp_path):
     empty = tmp_path / 'empty.npz'
     RecordCache().save(empty)
     assert len(RecordCache.load(empty)) == 0
+    assert RecordCache.load(empty).accuracy is None
+
+
+def test_cache_keeps_its_accuracy(tmp_path):
+    """A cache stores the accuracy its records' radii were clamped for; it
+    survives save/load, and records of another accuracy cannot join it."""
+    scene = cornell(24)
+    integ = splat_integrator(accuracy=0.3, hemisphere_samples=32)
+    mi.render(scene, integrator=integ, spp=1)
+    assert integ.cache.accuracy == 0.3 and len(integ.cache) > 0
+    integ.cache.save(tmp_path / 'r.npz')
+    loaded = RecordCache.load(tmp_path / 'r.npz')
+    assert loaded.accuracy == 0.3 and len(loaded) == len(integ.cache)
+    with pytest.raises(ValueError, match='accuracy 0.1'):
+        loaded.append(integ.cache.records, 0.1)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import cornell, splat_integrator
-from mi_splat.hemisphere import (RecordPoints, RecordSettings, Stratification, compute_records,
-                                 compute_radiance_records)
+from mi_splat.hemisphere import RecordPoints, RecordSettings, Stratification
+from mi_splat.irradiance_records import compute_records
+from mi_splat.radiance_records import compute_radiance_records
 
 T = mi.ScalarTransform4f
 
@@ -31,14 +32,13 @@ def wall_scene():
 
 # Screen-space clamping is neutralised (footprint 1, a = 1) except for a
 # maximum R of 0.3, which keeps the gradient limit |grad_t| R <= E inactive.
-SETTINGS = RecordSettings(Stratification(64, 128), accuracy=1.0, min_radius=1e-6,
-                          max_radius=0.3)
+SETTINGS = RecordSettings(Stratification(64, 128), min_radius=1e-6, max_radius=0.3)
 
 
 def record(scene, p, n, seed):
     pts = RecordPoints(mi.Point3f(*map(float, p)), mi.Vector3f(*map(float, n)),
                        mi.Vector3f(0, 1, 0), mi.Float(1.0))
-    return compute_records(scene, pts, SETTINGS, seed)[0].to_numpy()
+    return compute_records(scene, pts, SETTINGS, 1.0, seed)[0].to_numpy()
 
 
 def test_gradients_match_finite_differences(wall_scene):
@@ -108,11 +108,11 @@ def test_gradient_limit():
 
 def test_radius_clamped_to_pixel_bounds(wall_scene):
     """a R_k lies within [min_radius, max_radius] pixel footprints."""
-    settings = RecordSettings(Stratification(8, 16), accuracy=0.5, min_radius=2, max_radius=10)
+    settings = RecordSettings(Stratification(8, 16), min_radius=2, max_radius=10)
     x = np.linspace(-0.9, 0.995, 64)
     pts = RecordPoints(mi.Point3f(mi.Float(x), 0.0, 0.0), mi.Vector3f(0, 1, 0),
                        mi.Vector3f(0, 1, 0), mi.Float(np.full(64, 0.05)))
-    R = compute_records(wall_scene, pts, settings, seed=1)[0].to_numpy()['R']
+    R = compute_records(wall_scene, pts, settings, 0.5, seed=1)[0].to_numpy()['R']
     aR_pixels = 0.5 * R / 0.05
     assert np.all(aR_pixels >= 2 - 1e-4) and np.all(aR_pixels <= 10 + 1e-4)
     assert aR_pixels.min() == pytest.approx(2)      # near the wall: clamped

@@ -5,7 +5,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import SCENES, cornell, splat_integrator
+from conftest import SCENES, splat_integrator
 from test_analytic import LE, RHO, closed_sphere
 
 from mi_splat import lights

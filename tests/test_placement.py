@@ -7,6 +7,10 @@ import pytest
 from conftest import cornell, splat_integrator
 from mi_splat import gbuffer, hemisphere, placement, splat
 from mi_splat.gbuffer import SampleGrid
+from mi_splat.kinds import IrradianceKind
+from mi_splat.lights import LightRouting
+from mi_splat.pipeline import KindRun, StageTimer
+from mi_splat.records import RecordCache
 
 
 @pytest.mark.parametrize('res, a, spp', [(64, 0.3, 1), (48, 0.15, 2)])
@@ -14,17 +18,17 @@ def test_parallel_close_to_sequential(res, a, spp):
     """Both cover every valid sample; the parallel passes end within 25% of
     the sequential scan's record count at equal accuracy."""
     scene = cornell(res)
-    counts = {}
+    counts, passes = {}, {}
     for mode in ('parallel', 'sequential'):
         integ = splat_integrator(accuracy=a, hemisphere_samples=32, placement=mode)
         img = np.array(mi.render(scene, integrator=integ, spp=spp, seed=3))
         assert integ.stats['uncovered'] == 0 and integ.stats['converged']
         assert np.all(np.isfinite(img))
-        counts[mode] = integ.stats['records']
+        counts[mode], passes[mode] = integ.stats['records'], integ.stats['passes']
     assert counts['sequential'] > 50
     assert abs(counts['parallel'] - counts['sequential']) <= 0.25 * counts['sequential'], counts
-    # passes, not records, set the number of parallel steps
-    assert integ.stats['passes'] == counts['sequential']
+    # the parallel passes place many records each (the sequential scan, one)
+    assert passes['parallel'] <= 20 and passes['parallel'] * 5 < counts['parallel'], passes
 
 
 def test_every_valid_sample_covered():
@@ -38,20 +42,19 @@ def test_every_valid_sample_covered():
     sampler.set_sample_count(2)
     sampler.seed(0, grid.count)
     gb = gbuffer.build(scene, sensor, sampler, grid)
-    settings = hemisphere.RecordSettings(hemisphere.Stratification.of(32), a, 2.0, 64.0)
-    buffer = splat.SplatBuffer(grid.count, a)
-    kind = placement.RecordKind(
-        buffer, gb.valid,
-        compute=lambda pts, i: hemisphere.compute_records(scene, pts, settings, seed=i),
-        splat_new=lambda r: splat.splat(r, gb, sensor, grid, buffer), max_new=10**6)
-    result, = placement.place_parallel(gb, grid, [kind], start_cell=64, max_passes=64)
+    settings = hemisphere.RecordSettings(hemisphere.Stratification.of(32), 2.0, 64.0)
+    weighting = splat.Weighting(a)
+    kind = IrradianceKind(RecordCache(), weighting, settings, LightRouting(scene), True)
+    target = splat.SplatTarget.of(gb, sensor, grid)
+    run = KindRun(kind, scene, target, StageTimer(), seed=0, max_records=10**6)
+    result, = placement.place_parallel(gb, grid, [run], start_cell=64, max_passes=64)
     assert result.uncovered == 0 and result.passes < 20
-    fresh = splat.SplatBuffer(grid.count, a)
-    splat.splat(result.records, gb, sensor, grid, fresh)
+    fresh = splat.SplatBuffer(grid.count)
+    splat.splat(result.records, target, fresh, weighting)
     valid = np.array(gb.valid)
     assert valid.mean() > 0.9
     assert np.all(np.array(fresh.w)[valid] >= 1 / a)
-    np.testing.assert_allclose(np.array(fresh.w), np.array(buffer.w), rtol=1e-5)
+    np.testing.assert_allclose(np.array(fresh.w), np.array(run.buffer.w), rtol=1e-5)
 
 
 def test_record_bound_is_reported():

@@ -61,12 +61,12 @@ def test_scalar_variant_gets_clear_error_and_switching_back_works():
 
 
 def test_docstring_has_parameter_table():
+    from mi_splat.settings import PARAMETERS
     doc = type(splat_integrator()).__doc__
     assert '.. pluginparameters::' in doc
-    for name in ('accuracy', 'max_depth', 'hemisphere_samples', 'min_radius', 'max_radius',
-                 'gradients', 'direct_light', 'emitter_samples', 'bsdf_samples', 'hide_emitters',
-                 'max_records', 'max_passes', 'placement'):
-        assert f'* - {name}' in doc, name
+    for p in PARAMETERS:
+        assert f'* - {p.name}\n' in doc, p.name
+    assert doc.count('(Default:') == len(PARAMETERS)
 
 
 @pytest.mark.parametrize('hide', [False, True])
@@ -99,6 +99,46 @@ def test_stats_and_timings():
     st = integ.stats
     for key in ('records', 'new_records', 'passes', 'rays'):
         assert isinstance(st[key], int) and st[key] > 0
-    for key in ('gbuffer', 'records', 'splat', 'direct', 'total'):
-        assert st['seconds'][key] >= 0
-    assert st['seconds']['total'] >= st['seconds']['records']
+    seconds = st['seconds']
+    from mi_splat.pipeline import StageTimer
+    assert set(seconds) == set(StageTimer.STAGES) | {'total'}
+    # the stages ran (each synchronised at its end) and fit in the total
+    assert all(seconds[k] > 0 for k in ('gbuffer', 'records', 'splat', 'direct', 'compose'))
+    assert sum(seconds[k] for k in StageTimer.STAGES) <= seconds['total']
+    untimed = splat_integrator(hemisphere_samples=32, stage_timing=False)
+    mi.render(scene, integrator=untimed, spp=1)
+    assert untimed.stats['seconds']['total'] > 0 and untimed.stats['records'] == st['records']
+
+
+def test_layers_are_aovs(tmp_path):
+    """With ``aovs`` the layers come out through the film as Mitsuba's own
+    AOVs do: mi.render returns RGB and the AOVs, the film's bitmap names
+    them, Mitsuba's Bitmap.write writes them; they equal render_layers."""
+    scene = cornell(24)
+    integ = splat_integrator(hemisphere_samples=32, aovs='direct,indirect,weight,records')
+    assert integ.aov_names() == ['direct.R', 'direct.G', 'direct.B', 'indirect.R',
+                                 'indirect.G', 'indirect.B', 'weight', 'records']
+    img = np.array(mi.render(scene, integrator=integ, spp=2, seed=4))
+    assert img.shape == (24, 24, 3 + 8)
+    np.testing.assert_allclose(img[..., :3], img[..., 3:6] + img[..., 6:9], rtol=1e-4,
+                               atol=1e-6)
+    assert 0 < img[..., 10].sum() <= len(integ.cache)
+    bitmap = scene.sensors()[0].film().bitmap()
+    fields = [bitmap.struct_()[i].name for i in range(bitmap.channel_count())]
+    assert fields == ['R', 'G', 'B'] + integ.aov_names()
+    from mi_splat.io import read_exr
+    bitmap.write(str(tmp_path / 'layers.exr'))
+    ch = read_exr(tmp_path / 'layers.exr')
+    np.testing.assert_allclose(ch['indirect.G'], img[..., 7], rtol=1e-6)
+    integ.clear_cache()
+    layers = integ.render_layers(scene, spp=2, seed=4)
+    np.testing.assert_allclose(img[..., :3], layers['rgb'], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(img[..., 9], layers['weight'][..., 0], rtol=1e-5)
+    plain = np.array(mi.render(scene, integrator=splat_integrator(hemisphere_samples=32),
+                               spp=2, seed=4))
+    np.testing.assert_allclose(plain, img[..., :3], rtol=1e-5, atol=1e-7)
+
+
+def test_unknown_aov_is_rejected():
+    with pytest.raises(Exception, match="'aovs' must list distinct names"):
+        splat_integrator(aovs='direct,albedo')

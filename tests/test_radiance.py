@@ -98,9 +98,10 @@ def test_radiance_splat_equals_bruteforce_gather(sphere_render):
     grid = SampleGrid.centres(sensor.film())
     gb = gbuffer.build(scene, sensor, None, grid, centered=True, materials=integ.materials)
     a = integ.radiance_accuracy
-    buf = splat.SplatBuffer(grid.count, a)
+    buf = splat.SplatBuffer(grid.count)
     records = integ.radiance_cache.records
-    work = radiance_splat.splat_radiance(records, gb, sensor, grid, buf, integ.materials)
+    work = radiance_splat.splat_radiance(records, splat.SplatTarget.of(gb, sensor, grid), buf,
+                                         splat.Weighting(a), integ.materials)
     assert work['tilted'] > 0
     kernel = np.array(buf.normalized()).T
 
@@ -152,7 +153,7 @@ def test_radiance_cache_save_load(sphere_render, tmp_path):
     integ.cache.save(tmp_path / 'irradiance.npz')
     integ.radiance_cache.save(tmp_path / 'radiance.npz')
     fresh = splat_integrator(**integ.parameters())
-    fresh._bind_scene(scene)
+    fresh.bind(scene)
     fresh.cache = mi_splat.RecordCache.load(tmp_path / 'irradiance.npz')
     fresh.radiance_cache = mi_splat.RadianceCache.load(tmp_path / 'radiance.npz')
     again = fresh.render_layers(scene, spp=4, names=('glossy',))

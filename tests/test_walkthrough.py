@@ -102,7 +102,7 @@ def test_full_cache_frame_equals_fresh_render(filled, tmp_path):
     integ.cache.save(tmp_path / 'records.npz')
     fresh = splat_integrator(**integ.parameters())
     fresh.cache = mi_splat.RecordCache.load(tmp_path / 'records.npz')
-    fresh._bind_scene(scene)      # the records belong to this scene
+    fresh.bind(scene)      # the records belong to this scene
     set_pose(scene.sensors()[0], path, path.times()[-1])
     layers = fresh.render_layers(scene, seed=walk.seed, spp=walk.spp, names=('rgb', 'indirect'))
     assert fresh.stats['new_records'] == 0

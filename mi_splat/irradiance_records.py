@@ -1,0 +1,153 @@
+"""Irradiance records: first-bounce irradiance, harmonic-mean distance and
+gradients from stratified cosine-distributed hemisphere rays.
+
+The radiance a sample brings is the *direct* light reflected at its hit
+point (next-event estimation): the record then holds first-bounce indirect
+irradiance.  The emission of *cached* emitters seen by a sample (the
+environment where it escapes, see :mod:`mi_splat.lights`) is added: the
+direct-light stage leaves those emitters to the records.  Other emission at
+the hit is not counted: direct lighting accounts for it.
+
+From the same samples come the harmonic-mean distance ``R_k`` and the
+rotational and translational gradients (Ward and Heckbert 1992), so that
+Eq. (8) can extrapolate a record to nearby points.  Per chunk of records,
+one wavefront of ``K * M * N`` lanes traces the rays; then one lane per
+(record, azimuth column) walks up its column and sums the irradiance and
+gradient terms in registers (:func:`_reduce_columns`).
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+from .hemisphere import (RecordPoints, RecordSettings, cell_direction, chunked, clamp_radius,
+                         jitter, trace)
+from .lights import LightRouting
+from .records import RecordSet
+
+
+def _frame_vector(frame: mi.Frame3f, x, y, z=0.0) -> mi.Vector3f:
+    return frame.to_world(mi.Vector3f(x, y, z))
+
+
+def _outer(color: mi.Color3f, v: mi.Vector3f) -> mi.Matrix3f:
+    """The matrix whose row c is ``color[c] * v`` (a gradient per channel)."""
+    return mi.Matrix3f(color[0] * v.x, color[0] * v.y, color[0] * v.z,
+                       color[1] * v.x, color[1] * v.y, color[1] * v.z,
+                       color[2] * v.x, color[2] * v.y, color[2] * v.z)
+
+
+def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
+                    accuracy: float, seed: int, path_integrator=None,
+                    routing: LightRouting | None = None):
+    """Compute one irradiance record per entry of ``points``.
+
+    Returns ``(RecordSet, rays)`` where ``rays`` counts the rays cast
+    (hemisphere rays plus shadow rays of the hits, plus path rays of extra
+    bounces as a lower bound).  ``seed`` must differ between calls that
+    should be independent; ``accuracy`` bounds the radii (the splat radius
+    ``accuracy R_k`` lies within the settings' pixel bounds).  ``routing`` says which emitters the records
+    gather (default: ``LightRouting(scene)``, the plugin's ``'auto'``).
+    """
+    routing = routing or LightRouting(scene)
+    return chunked(points, settings, RecordSet, lambda sub, c: _compute_chunk(
+        scene, routing, sub, settings, accuracy, seed * 7919 + c, path_integrator))
+
+
+def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator):
+    M, N = settings.strat.M, settings.strat.N
+    S = M * N
+    seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
+    L, r, rays = trace(scene, routing, points, settings, seed,
+                       lambda lane, cell: jitter(lane, seed_u), path_integrator)
+
+    sums = _reduce_columns(points, L, r, M, N, seed_u)
+    dr.eval(*sums)
+    # (E, sum 1/r, grad_r, grad_t) per record: sum the N columns of each
+    sums = [dr.block_sum(v, N) for v in sums]
+    dr.eval(*sums)
+
+    # --------------------------- Record fields ---------------------------
+    E = mi.Color3f(sums[0], sums[1], sums[2]) * (dr.pi / S)
+    inv_r_sum = sums[3]
+    R = dr.select(inv_r_sum > 0, S / inv_r_sum, dr.inf)   # harmonic mean distance
+    R = clamp_radius(R, points, settings, accuracy)
+    grad_r = mi.Matrix3f(*sums[4:13])
+    grad_t = mi.Matrix3f(*sums[13:22])
+    # Limit the translational gradient: |grad_t,c| R <= E_c, so that Eq. (8)
+    # changes a record by at most a fraction a of its value inside its sphere
+    rows = []
+    for c in range(3):
+        g = mi.Vector3f(grad_t[c][0], grad_t[c][1], grad_t[c][2])
+        scale = dr.minimum(1.0, E[c] / dr.maximum(dr.norm(g) * R, 1e-20))
+        rows += [g.x * scale, g.y * scale, g.z * scale]
+    grad_t = mi.Matrix3f(*rows)
+
+    records = RecordSet(p=mi.Point3f(points.p), n=mi.Vector3f(points.n), E=E, R=R,
+                        grad_r=grad_r, grad_t=grad_t).eval()
+    return records, rays
+
+
+@dr.syntax
+def _reduce_columns(points, L, r, M, N, seed_u):
+    """Per-column sums of a chunk's samples: irradiance, inverse distances,
+    rotational and translational gradient terms.
+
+    One lane per (record, azimuth column k) walks up the column j = 0..M-1,
+    so cell (j-1, k) is the previous iteration's value and only cell (j, k-1)
+    needs a gather; the sums stay in registers.  Returns 22 arrays of K * N
+    entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major.
+    """
+    S = M * N
+    K = dr.width(points.p)
+    lane = dr.arange(mi.UInt32, K * N)
+    rec = lane // N
+    k = lane - rec * N
+    km = dr.select(k > 0, k - 1, N - 1)      # azimuth wraps around
+    frame = mi.Frame3f(dr.gather(mi.Vector3f, points.n, rec))
+    s_c, c_c = dr.sincos(dr.two_pi * (mi.Float(k) + 0.5) / N)      # phi_k (centre)
+    s_b, c_b = dr.sincos(dr.two_pi * mi.Float(k) / N)              # phi_{k-} (boundary)
+    u_k = _frame_vector(frame, c_c, s_c)
+    v_km = _frame_vector(frame, -s_b, c_b)
+    base = rec * S
+
+    E = mi.Color3f(0.0)
+    inv_r = mi.Float(0.0)
+    gr = dr.zeros(mi.Matrix3f, K * N)
+    gt = dr.zeros(mi.Matrix3f, K * N)
+    L_prev = mi.Color3f(0.0)
+    r_prev = mi.Float(dr.inf)
+    j = mi.UInt32(0)
+    while j < M:
+        idx = base + j * N + k
+        L_j = dr.gather(mi.Color3f, L, idx)
+        r_j = dr.gather(mi.Float, r, idx)
+        L_km = dr.gather(mi.Color3f, L, base + j * N + km)
+        r_km = dr.gather(mi.Float, r, base + j * N + km)
+        sin_t, cos_t, sin_p, cos_p = cell_direction(j, k, jitter(idx, seed_u), M, N)
+
+        jf = mi.Float(j)
+        sin_lo, cos_lo = dr.sqrt(jf / M), dr.safe_sqrt(1.0 - jf / M)   # theta_{j-}
+        sin_hi = dr.sqrt((jf + 1.0) / M)                               # theta_{j+}
+        # Translational gradient (Ward and Heckbert 1992): change of the
+        # cells' projected solid angle as the walls between neighbouring
+        # cells move, with the nearer of the two wall distances
+        # (occlusion-aware); no wall below the first ring (j = 0).
+        w_theta = dr.select(j > 0, (dr.two_pi / N) * sin_lo * dr.square(cos_lo)
+                            / dr.maximum(dr.minimum(r_j, r_prev), 1e-7), 0.0)
+        w_phi = (sin_hi - sin_lo) / dr.maximum(dr.minimum(r_j, r_km), 1e-7)
+        gt += _outer((L_j - L_prev) * w_theta, u_k) + _outer((L_j - L_km) * w_phi, v_km)
+        # Rotational gradient: derivative of the cosine-weighted integral under
+        # a rotation of the normal, with the cosine-distributed samples:
+        # (pi / S) sum L tan(theta) v_phi
+        v_phi = _frame_vector(frame, -sin_p, cos_p)
+        gr += _outer(L_j * ((dr.pi / S) * sin_t / dr.maximum(cos_t, 1e-6)), v_phi)
+        E += L_j
+        inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
+        L_prev = L_j
+        r_prev = r_j
+        j += 1
+
+    return [E[0], E[1], E[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
+        + [gt[a][b] for a in range(3) for b in range(3)]

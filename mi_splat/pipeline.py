@@ -1,0 +1,301 @@
+"""Algorithm 2 of the paper, once, over kinds of record.
+
+:func:`render_samples` renders every sample of a film:
+
+1. a G-buffer of every image sample by ray casting (:mod:`mi_splat.gbuffer`);
+2. the records already in each kind's cache are splatted (Algorithm 1) onto
+   that kind's splat buffer;
+3. placement passes add records where no record of a kind covers a sample it
+   serves (Eq. 10), compute them and splat them (:mod:`mi_splat.placement`);
+4. each buffer is normalised (Eq. 1) into outgoing radiance by its kind,
+   and combined with the direct light and visible emission
+   (:mod:`mi_splat.direct`) and the traced glossy lobes.
+
+It knows the kinds (:mod:`mi_splat.kinds`) only by their interface, and
+returns per-sample layers, which :mod:`mi_splat.develop` turns into images,
+and the render's :class:`RenderStats`.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import TypedDict
+
+import drjit as dr
+import mitsuba as mi
+
+from . import direct, gbuffer, hsh, placement
+from .gbuffer import GBuffer, SampleGrid
+from .hemisphere import RecordSettings
+from .lights import LightRouting
+from .splat import SplatBuffer, SplatTarget
+from .strata import PixelStrata
+from .transport import incident_radiance
+
+
+class RenderStats(TypedDict):
+    """``integrator.stats``: what the last render did."""
+    records: int                # irradiance records in the cache after the render
+    new_records: int            # ... added by it
+    radiance_records: int       # radiance records in the cache after the render
+    new_radiance_records: int   # ... added by it
+    passes: int                 # placement passes
+    uncovered: int              # served samples no record covers (bounds, budgets)
+    converged: bool             # uncovered == 0
+    covered: float              # fraction of the served samples covered
+    rays: int                   # rays cast: camera, direct light, records, traced
+    hemisphere_samples: int     # rays per record
+    samples: int                # image samples (the G-buffer's entries)
+    lights: list                # per emitter: type, route, reason (mi_splat.lights)
+    splat_pairs: int            # (record, sample) pairs enumerated by the splat
+    harmonics: dict             # glossy materials, HSH order, coefficients, pair counts
+    seconds: dict               # per stage (StageTimer.STAGES) and 'total'
+
+
+class StageTimer:
+    """Wall-clock seconds per stage.  Dr.Jit launches kernels asynchronously:
+    with ``sync`` the device is synchronised at each stage's end, so that a
+    stage's time is its own (a little slower overall); without, only
+    ``'total'`` is meaningful."""
+
+    STAGES = ('tables', 'gbuffer', 'pick', 'records', 'splat', 'radiance_records',
+              'radiance_splat', 'direct', 'traced', 'compose')
+
+    def __init__(self, sync: bool = True):
+        self.sync = sync
+        self.t0 = time.perf_counter()
+        self.acc = dict.fromkeys(self.STAGES, 0.0)
+
+    @contextmanager
+    def __call__(self, name):
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            if self.sync:
+                dr.sync_thread()
+            self.acc[name] += time.perf_counter() - t
+
+    def seconds(self):
+        dr.sync_thread()
+        return {**self.acc, 'total': time.perf_counter() - self.t0}
+
+
+@dataclass
+class SceneContext:
+    """What the stages need to know of a scene, built once per scene
+    (``RadianceCacheSplatIntegrator.bind``)."""
+    scene: mi.Scene
+    routing: LightRouting       # where each emitter's light goes
+    materials: object           # mi_splat.brdf.GlossyMaterials
+    transmissive: bool          # some BSDF transmits (gets the cached emitters directly)
+    record_settings: RecordSettings
+    path: object = None         # Mitsuba's `path` for bounces beyond the first (max_depth > 3)
+
+
+class KindRun:
+    """One kind of record during one render: its splat buffer, the samples it
+    serves and the records it may still add; what placement works with."""
+
+    def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, max_records: int):
+        self.kind, self.scene, self.target, self.timer = kind, scene, target, timer
+        self.seed = int(seed)
+        self.cached = len(kind.cache)
+        self.buffer = SplatBuffer(target.grid.count)
+        self.valid = kind.serves(target.gb)
+        self.max_new = max(0, max_records - self.cached)
+        self.work = {}
+
+    def splat(self, records):
+        with self.timer(self.kind.stages[1]):
+            for key, value in self.kind.splat(records, self.target, self.buffer).items():
+                self.work[key] = self.work.get(key, 0) + value
+
+    def uncovered(self) -> mi.Bool:
+        return self.kind.weighting.uncovered(self.buffer, self.valid)
+
+    def add(self, points, pass_index: int):
+        """Compute records at ``points`` and splat them: ``(records, rays)``.
+        Seeded by the render's seed and the cache's state, so that a render
+        is reproducible and its passes are independent."""
+        with self.timer(self.kind.stages[0]):
+            key = (self.seed, self.cached, pass_index) + self.kind.seed_tag
+            records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF)
+        self.splat(records)
+        return records, rays
+
+    def concat(self, parts):
+        return self.kind.cache.RECORDS.concat(parts)
+
+
+def render_samples(ctx: SceneContext, kinds: list, settings, sensor, seed: int, spp: int,
+                   timer: StageTimer, budget: int | None = None):
+    """Algorithm 2 over every sample of ``sensor``'s film with ``kinds`` of
+    record (none: no cached light).  Returns the G-buffer, the sample grid,
+    the per-sample layers (``rgb``, ``direct``, ``indirect``, ``glossy``,
+    ``irradiance``, ``weight``, and ``direct_rays``: the direct light's own
+    rays where they are developed apart) and the :class:`RenderStats`.
+    ``budget`` bounds the new records of all kinds together (progressive
+    frames)."""
+    scene = ctx.scene
+    sampler, grid = _prepare(sensor, seed, spp)
+    # glossy lobes the records serve, cached or traced
+    glossy = bool(kinds) and bool(ctx.materials.materials)
+
+    with timer('gbuffer'):                                            # Step 1
+        gb = gbuffer.build(scene, sensor, sampler, grid,
+                           materials=ctx.materials if glossy else None,
+                           strata=strata(grid, seed, 1))
+        target = SplatTarget.of(gb, sensor, grid)
+    runs = [KindRun(k, scene, target, timer, seed, settings.max_records) for k in kinds]
+    for run in runs:                                                  # Step 2
+        run.splat(run.kind.cache.records)
+    placed = _place(settings, gb, grid, runs, timer, budget) if runs else []  # Steps 3, 4
+    for run, result in zip(runs, placed):
+        run.kind.cache.append(result.records, run.kind.accuracy)
+
+    with timer('direct'):
+        Ld, direct_rays = _direct(ctx, settings, sensor, grid, seed)
+    with timer('traced'):
+        Lt, traced_rays = _traced(ctx, settings, sampler, gb, glossy)
+    with timer('compose'):
+        layers = _compose(gb, grid, runs, Ld, Lt)                     # Eq. (1), combine
+        layers['direct_rays'] = direct_rays
+
+    stats = _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy)
+    return gb, grid, layers, stats
+
+
+# =============================================================================
+#                                   Stages
+# =============================================================================
+
+def _prepare(sensor, seed, spp):
+    """A seeded clone of the sensor's sampler and the sample grid."""
+    film = sensor.film()
+    sampler = sensor.sampler().clone()
+    if spp != 0:
+        sampler.set_sample_count(spp)
+    spp = sampler.sample_count()
+    sampler.set_samples_per_wavefront(spp)
+    grid = SampleGrid.of(film, spp)
+    sampler.seed(dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF), grid.count)
+    return sampler, grid
+
+
+def strata(grid, seed, per_sample):
+    """Stratified points over each pixel, per render seed, for ``per_sample``
+    estimates per sample of ``grid``."""
+    return PixelStrata(dr.arange(mi.UInt32, grid.count * per_sample), grid.spp * per_sample,
+                       (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF)
+
+
+def _place(settings, gb, grid, runs, timer, budget=None):
+    if settings.placement == 'parallel':
+        placed = placement.place_parallel(gb, grid, runs, start_cell=settings.max_radius,
+                                          max_passes=settings.max_passes, timer=timer,
+                                          budget=budget)
+    else:
+        placed = placement.place_sequential(gb, grid, runs)
+    left = sum(p.uncovered for p in placed)
+    if left > 0 and budget is None:
+        mi.Log(mi.LogLevel.Warn,
+               f'radiance_cache_splat: {left} samples left without a record '
+               f'(max_records={settings.max_records}, max_passes={settings.max_passes}); '
+               'their indirect light is estimated from covered samples nearby')
+    return placed
+
+
+def _direct(ctx, settings, sensor, grid, seed):
+    """Visible emission and direct light (times the sensor's weight), each
+    emitter by its route, on ``direct_supersampling`` camera rays per
+    sample; sub-pixel positions and light samples stratified across each
+    pixel's samples.
+
+    Returns ``(Ld, rays)``.  With a box filter (or one ray per sample) a
+    sample's rays lie in its own pixel, and their mean ``Ld`` joins the
+    sample; ``rays`` is None.  With other filters each ray is developed at
+    its own film position (:mod:`mi_splat.develop`): ``Ld`` is zero and
+    ``rays`` is ``(L, positions)``."""
+    D = settings.direct_supersampling
+    routing = ctx.routing if settings.max_depth != 1 else LightRouting.none()
+    L, pos = direct.image_direct(ctx.scene, sensor, grid, routing, strata(grid, seed, D), D,
+                                 settings.emitter_samples, settings.bsdf_samples,
+                                 settings.hide_emitters, ctx.transmissive)
+    dr.eval(L)
+    if D == 1:
+        return L, None
+    if sensor.film().rfilter().is_box_filter():
+        return mi.Color3f([dr.block_sum(c, D) / D for c in L]), None
+    return mi.Color3f(0.0), (L, pos)
+
+
+def _traced(ctx, settings, sampler, gb: GBuffer, glossy: bool):
+    """Glossy and specular reflection of indirect light at samples whose
+    lobe is too sharp for the cache (``gb.traced``), by BSDF sampling."""
+    if not (glossy and ctx.materials.traced):
+        return mi.Color3f(0.0), 0
+    count = int(dr.count(gb.traced)[0])
+    if count == 0:
+        return mi.Color3f(0.0), 0
+    Lt = direct.traced_reflection(
+        ctx.scene, sampler, gb.o, gb.d, gb.traced, settings.trace_samples,
+        lambda s, ray, active: incident_radiance(ctx.scene, ctx.routing, s, ray,
+                                                 ctx.record_settings.extra_bounces, ctx.path,
+                                                 active))
+    dr.eval(Lt)
+    return mi.Color3f(Lt), count * settings.trace_samples * 2
+
+
+def _compose(gb, grid, runs, Ld, Lt) -> dict:
+    """Each kind's normalised buffer as outgoing radiance (Eq. 1, Eq. 6 for
+    irradiance, Eq. 9 for radiance records), the traced glossy lobes, and
+    ``Ld``, the visible emission and direct light (already weighted);
+    per-sample layers, weighted by the sensor's sampling weight."""
+    out = {run.kind.name: run.kind.outgoing(run.buffer, gb, grid) for run in runs}
+    diffuse, E = out.get('irradiance', (mi.Color3f(0.0), mi.Color3f(0.0)))
+    glossy = out.get('radiance', (mi.Color3f(0.0), None))[0] + Lt
+    indirect = diffuse + glossy
+    w = runs[0].buffer.w if runs and runs[0].kind.name == 'irradiance' else \
+        dr.zeros(mi.Float, grid.count)
+    layers = {'rgb': Ld + indirect * gb.weight, 'direct': Ld,
+              'indirect': indirect * gb.weight, 'glossy': glossy * gb.weight,
+              'irradiance': mi.Color3f(E), 'weight': mi.Float(w)}
+    dr.eval(*layers.values())
+    return layers
+
+
+def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> RenderStats:
+    by_name = {run.kind.name: (run, result) for run, result in zip(runs, placed)}
+    none = placement.PlacementResult(None, 0, 0, 0)
+
+    def count(name):
+        run = by_name.get(name)
+        return (len(run[0].kind.cache), run[0].cached) if run else (0, 0)
+    n_i, c_i = count('irradiance')
+    n_r, c_r = count('radiance')
+    results = [r for _, r in by_name.values()] or [none]
+    uncovered = sum(r.uncovered for r in results)
+    served = sum(int(dr.count(run.valid)[0]) for run in runs)
+    rays = direct.direct_rays(ctx.routing, settings.direct_supersampling,
+                              settings.emitter_samples, settings.bsdf_samples) \
+        if settings.max_depth != 1 else settings.direct_supersampling
+    radiance = by_name.get('radiance')
+    work_r = radiance[0].work if radiance else {}
+    work_i = by_name['irradiance'][0].work if 'irradiance' in by_name else {}
+    return RenderStats(
+        records=n_i, new_records=n_i - c_i, radiance_records=n_r, new_radiance_records=n_r - c_r,
+        passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
+        covered=1.0 - uncovered / served if served else 1.0,
+        rays=grid.count * (1 + rays) + sum(r.rays for r in results) + traced_rays,
+        hemisphere_samples=ctx.record_settings.strat.count,
+        samples=grid.count, lights=ctx.routing.summary(), splat_pairs=work_i.get('pairs', 0),
+        harmonics={
+            'materials': ctx.materials.summary() if ctx.materials else [],
+            'order': radiance[0].kind.cache.order if radiance else 0,
+            'coefficients': hsh.count(ctx.materials.order) if glossy else 0,
+            'candidate_pairs': work_r.get('candidates', 0),
+            'flat_pairs': work_r.get('flat', 0), 'tilted_pairs': work_r.get('tilted', 0)},
+        seconds=timer.seconds())

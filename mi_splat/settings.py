@@ -1,0 +1,250 @@
+"""The integrator's parameters: one table, validated once.
+
+:data:`PARAMETERS` lists every parameter of ``radiance_cache_splat`` with its
+type, default, bounds and documentation.  Everything else comes from it: the
+integrator reads its properties with :func:`read` (a frozen
+:class:`Settings`), ``parameters()`` returns :meth:`Settings.as_dict`, the
+plugin docstring's parameter table is :func:`rst_table` and the parameter
+test walks the table.  Bad values raise ``ValueError`` naming the parameter,
+at load time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import textwrap
+from dataclasses import dataclass
+
+import mitsuba as mi
+import numpy as np
+
+from . import hsh, lights
+
+AOV_LAYERS = ('direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: ``kind`` is ``float``, ``int``, ``bool`` or ``str``;
+    ``lo``/``hi`` bound numbers (``lo`` may name another parameter),
+    ``lo_open`` excludes ``lo``, ``exclude`` lists forbidden values (with
+    ``rule`` as the error's wording), ``choices`` the accepted strings and
+    ``auto`` lets an ``int`` parameter be the string ``'auto'``."""
+    name: str
+    kind: type
+    default: object
+    doc: str
+    lo: float | str | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    exclude: tuple = ()
+    rule: str = ''
+    choices: tuple = ()
+    auto: bool = False
+    items: tuple = ()     # a ``str`` parameter that is a comma-separated list of these
+
+    def read(self, props, values: dict):
+        """The validated value of this parameter in ``props`` (Mitsuba
+        properties or a dict); ``values`` holds the parameters read so far."""
+        value = props.get(self.name, self.default)
+        if self.auto and value == 'auto':
+            return value
+        if self.kind is bool:
+            if not isinstance(value, bool):
+                raise ValueError(f"{self._who} must be a boolean, got {value!r}")
+            return value
+        if self.kind is str:
+            return self._read_str(value)
+        return self._read_number(value, values)
+
+    @property
+    def _who(self) -> str:
+        return f"radiance_cache_splat: '{self.name}'"
+
+    def _read_str(self, value):
+        if self.items:
+            if not isinstance(value, str):
+                raise ValueError(f"{self._who} must be a comma-separated string, got {value!r}")
+            names = [v.strip() for v in value.split(',') if v.strip()]
+            bad = [v for v in names if v not in self.items]
+            if bad or len(set(names)) != len(names):
+                raise ValueError(f"{self._who} must list distinct names among "
+                                 f"{', '.join(self.items)}, got {value!r}")
+            return ','.join(names)
+        if value not in self.choices:
+            raise ValueError(f"{self._who} must be one of "
+                             f"{', '.join(repr(c) for c in self.choices)}, got {value!r}")
+        return value
+
+    def _read_number(self, value, values):
+        kind = self.kind
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                (kind is int and not float(value).is_integer()):
+            what = 'an integer' if kind is int else 'a number'
+            if self.auto:
+                what += " or 'auto'"
+            raise ValueError(f"{self._who} must be {what}, got {value!r}")
+        value = kind(value)
+        lo = values[self.lo] if isinstance(self.lo, str) else self.lo
+        low = lo is not None and (value < lo or (self.lo_open and value == lo))
+        high = self.hi is not None and value > self.hi
+        if not np.isfinite(value) or low or high:
+            lo_s = '' if lo is None else (f'> {lo}' if self.lo_open else f'>= {lo}')
+            if isinstance(self.lo, str):
+                lo_s += f" (its '{self.lo}')"
+            hi_s = '' if self.hi is None else f'<= {self.hi}'
+            raise ValueError(f"{self._who} must be "
+                             f"{' and '.join(s for s in (lo_s, hi_s) if s)}, got {value!r}")
+        if value in self.exclude:
+            raise ValueError(f"{self._who} must be {self.rule}, got {value!r}")
+        return value
+
+    def rst(self) -> str:
+        """This parameter's row of a Mitsuba ``pluginparameters`` table."""
+        kind = {float: '|float|', int: '|int|', bool: '|bool|', str: '|string|'}[self.kind]
+        if self.auto:
+            kind = '|int| or |string|'
+        if self.kind is bool:
+            default = '|true|' if self.default else '|false|'
+        elif isinstance(self.default, str):
+            default = f"``'{self.default}'``" if self.default else 'none'
+        else:
+            default = f'{self.default:g}' if isinstance(self.default, float) else str(self.default)
+        text = textwrap.wrap(f'{self.doc} (Default: {default})', 68)
+        pad = '         '
+        return '\n'.join([f'     * - {self.name}', f'       - {kind}', f'       - {text[0]}']
+                         + [pad + line for line in text[1:]])
+
+
+PARAMETERS = (
+    Param('accuracy', float, 0.15, lo=0.0, hi=1.0, lo_open=True, doc=(
+        "The accuracy a of Eqs. (2)-(4) and (10), in (0, 1]: a record k "
+        "contributes at p only if its weight w_k(p) >= 1/a, so its sphere of influence "
+        "has radius a R_k. Smaller is more accurate and makes more records.")),
+    Param('max_depth', int, 3, lo=-1, exclude=(0,), rule='-1 (infinite) or >= 1', doc=(
+        "Longest path depth, as in Mitsuba's ``path`` (-1 is infinite). 1: only visible "
+        "emitters; 2: direct light; 3: direct light plus the first indirect bounce from "
+        "the records (the paper's setting); larger values let the records gather further "
+        "bounces with ``path``.")),
+    Param('hemisphere_samples', int, 512, lo=8, doc=(
+        "Rays per record, stratified as M x 2M cells (rounded to that shape). The default "
+        "was chosen on the speed-against-accuracy chart of the sun-and-sky Sponza "
+        "(``docs/charts/sponza_sun_sky_512.png``).")),
+    Param('min_radius', float, 2.0, lo=0.0, lo_open=True, doc=(
+        "Smallest splat radius a R_k of a record, in pixels at the record's depth in the "
+        "view that created it (screen-space clamping of R_k, Tabellion and Lamorlette "
+        "2004): it bounds the record count in concave corners, where R_k tends to zero.")),
+    Param('max_radius', float, 64.0, lo='min_radius', doc=(
+        "Largest splat radius a R_k in pixels; it keeps open regions from being covered "
+        "by a few blotchy records.")),
+    Param('gradients', bool, True, doc=(
+        "Extrapolate records with their rotational and translational gradients (Eq. 8).")),
+    Param('direct_light', str, 'auto', choices=lights.MODES, doc=(
+        "How each emitter's light is estimated (:mod:`mi_splat.lights`; "
+        "``stats['lights']`` says where each went). ``'auto'``: delta lights (point, "
+        "spot, directional) evaluated exactly, one shadow ray per light and sample "
+        f"(above {lights.MAX_EXACT} of them: sampled); environment emitters through the "
+        "cache (escaping record rays gather them); area lights sampled with MIS, "
+        "stratified across each pixel's samples. ``'exact'``: as ``'auto'`` but "
+        "environments sampled too; ``'sample'``: every emitter sampled, as in Mitsuba's "
+        "``direct``; ``'cache'``: as ``'auto'``, and area lights through the cache too.")),
+    Param('direct_supersampling', int, 4, lo=1, hi=64, doc=(
+        "Camera rays per pixel sample for the visible emission and the direct light: the "
+        "direct light, where an image's contrast is (shadow edges, lights seen "
+        "directly), anti-aliases on that many times more samples than the cached light, "
+        "which is smooth, needs.")),
+    Param('emitter_samples', int, 1, lo=0, doc=(
+        "Light samples per direct-light ray for the sampled emitters, as in Mitsuba's "
+        "``direct`` integrator.")),
+    Param('bsdf_samples', int, 1, lo=0, doc=(
+        "BSDF samples per direct-light ray for the sampled emitters.")),
+    Param('hide_emitters', bool, False, doc="Hide directly visible emitters."),
+    Param('max_records', int, 500_000, lo=1, doc=(
+        "Most records of each kind the cache may hold; placement stops there and "
+        "reports the samples left uncovered (``stats['uncovered']``).")),
+    Param('max_passes', int, 64, lo=1, doc="Most placement passes per render."),
+    Param('placement', str, 'parallel', choices=('parallel', 'sequential'), doc=(
+        "``'parallel'``: passes of well-separated records computed in batches; "
+        "``'sequential'``: the paper's pixel-by-pixel scan, one record at a time (a "
+        "reference for small images only).")),
+    Param('weighting', str, 'paper', choices=('paper', 'smooth'), doc=(
+        "``'paper'``: accumulate w_k of Eq. (2), which jumps from 1/a to 0 at the edge "
+        "of a record's sphere (the seams of classic irradiance caching can show as "
+        "discs); ``'smooth'``: accumulate ``w_k - 1/a``, which falls to zero there, so "
+        "no seam shows, for a few percent more relMSE (fewer records share each point). "
+        "Both use the test of Eq. (3).")),
+    Param('radiance_accuracy', float, 0.2, lo=0.0, hi=1.0, lo_open=True, doc=(
+        "The accuracy of radiance records (glossy surfaces), in (0, 1]; the paper uses "
+        "0.25 and 0.2.")),
+    Param('hsh_order', int, 'auto', lo=1, hi=hsh.MAX_ORDER, auto=True, doc=(
+        "HSH order of radiance records and BRDF projections. ``'auto'``: per glossy "
+        "BSDF, the smallest order that keeps 95% of its lobe's energy (up to "
+        "``max_hsh_order``; sharper lobes are traced); a number forces that order on "
+        "every glossy BSDF.")),
+    Param('max_hsh_order', int, 10, lo=1, hi=hsh.MAX_ORDER, doc=(
+        "Highest order ``'auto'`` may choose (the paper uses up to 10).")),
+    Param('trace_samples', int, 1, lo=1, doc=(
+        "BSDF samples per pixel sample for glossy lobes too sharp for the cache, and for "
+        "specular (delta) reflection: their indirect light is traced rather than "
+        "interpolated.")),
+    Param('stage_timing', bool, True, doc=(
+        "Synchronise the device at the end of each stage so that "
+        "``stats['seconds']`` gives each stage's own time (Dr.Jit runs kernels "
+        "asynchronously); off, only its ``'total'`` is meaningful, and renders run "
+        "without the pauses.")),
+    Param('aovs', str, '', items=AOV_LAYERS, doc=(
+        "Layers output as AOVs after the film's RGB(A) channels, comma-separated: "
+        "``direct`` (visible emission and direct light), ``indirect`` (the cached "
+        "bounce), ``glossy`` (its glossy part), ``irradiance`` (the normalised splat "
+        "buffer), ``weight`` (the sum of record weights), ``records`` (record centres "
+        "per pixel). Three-channel layers are named ``<layer>.R/G/B``.")),
+)
+
+
+def _check_both_direct_strategies(v):
+    if v['emitter_samples'] + v['bsdf_samples'] == 0:
+        raise ValueError("radiance_cache_splat: 'emitter_samples' and 'bsdf_samples' "
+                         "cannot both be 0")
+
+
+CHECKS = (_check_both_direct_strategies,)   # rules over several parameters
+
+Settings = dataclasses.make_dataclass(
+    'Settings', [(p.name, object) for p in PARAMETERS], frozen=True,
+    namespace={'__doc__': 'The validated parameters of one integrator (see PARAMETERS).',
+               'as_dict': lambda self: dataclasses.asdict(self),
+               'aov_layers': property(lambda self: tuple(
+                   n for n in self.aovs.split(',') if n))})
+
+
+def read(props=None) -> Settings:
+    """Validated :class:`Settings` from Mitsuba properties (or a dict)."""
+    props = props if props is not None else mi.Properties()
+    values = {}
+    for p in PARAMETERS:
+        values[p.name] = p.read(props, values)
+    for check in CHECKS:
+        check(values)
+    return Settings(**values)
+
+
+def rst_table() -> str:
+    """The ``pluginparameters`` table of the plugin's docstring."""
+    return '.. pluginparameters::\n\n' + '\n\n'.join(p.rst() for p in PARAMETERS) + '\n'
+
+
+def markdown_table() -> str:
+    """The parameter table as Markdown (``docs/parameters.md``)."""
+    rows = ['| name | type | default | meaning |', '|---|---|---|---|']
+    for p in PARAMETERS:
+        kind = 'int or `auto`' if p.auto else p.kind.__name__
+        default = f'`{p.default!r}`' if isinstance(p.default, str) else f'`{p.default}`'
+        rows.append(f'| `{p.name}` | {kind} | {default} | {p.doc.replace("|", "/")} |')
+    return '\n'.join(rows) + '\n'
+
+
+if __name__ == '__main__':   # python -m mi_splat.settings > docs/parameters.md
+    print('# Parameters of `radiance_cache_splat`\n\nGenerated from '
+          '`mi_splat/settings.py` (`python -m mi_splat.settings > docs/parameters.md`); '
+          'invalid values raise a clear error when the scene or dict is loaded.\n')
+    print(markdown_table(), end='')

@@ -1,0 +1,76 @@
+"""Every parameter of the settings table: its default, its bounds, its
+choices and its error message, at load time."""
+
+import math
+
+import pytest
+
+from conftest import splat_integrator
+from mi_splat.settings import PARAMETERS, read
+
+BY_NAME = {p.name: p for p in PARAMETERS}
+
+
+def rejected(name, value):
+    # (hide_emitters is type-checked by Mitsuba's SamplingIntegrator first)
+    with pytest.raises(Exception, match=f"radiance_cache_splat: '{name}' must|"
+                                        f'"{name}" has the wrong type'):
+        splat_integrator(**{name: value})
+
+
+@pytest.mark.parametrize('p', PARAMETERS, ids=[p.name for p in PARAMETERS])
+def test_parameter(p):
+    integ = splat_integrator()
+    assert getattr(integ, p.name) == p.default
+    assert integ.parameters()[p.name] == p.default
+    if p.kind is bool:
+        rejected(p.name, 'yes')
+        assert getattr(splat_integrator(**{p.name: not p.default}), p.name) == (not p.default)
+        return
+    if p.kind is str:
+        rejected(p.name, 'no-such-choice')
+        for value in p.choices or p.items:
+            assert getattr(splat_integrator(**{p.name: value}), p.name) == value
+        return
+    rejected(p.name, 'many')
+    lo = integ.parameters()[p.lo] if isinstance(p.lo, str) else p.lo
+    if lo is not None:
+        rejected(p.name, lo if p.lo_open else lo - 1)
+        ok = lo + (0.5 if p.kind is float else 1) if p.lo_open else lo
+        if p.hi is not None:
+            ok = min(ok, p.hi)
+        if ok not in p.exclude:
+            assert getattr(splat_integrator(**{p.name: ok}), p.name) == ok
+    if p.hi is not None:
+        rejected(p.name, p.hi + 1)
+        assert getattr(splat_integrator(**{p.name: p.hi}), p.name) == p.hi
+    for value in p.exclude:
+        rejected(p.name, value)
+    if p.kind is int:
+        rejected(p.name, 2.5)
+    else:
+        rejected(p.name, math.nan)
+        rejected(p.name, math.inf)
+    if p.auto:
+        assert getattr(splat_integrator(**{p.name: 'auto'}), p.name) == 'auto'
+
+
+def test_parameters_round_trip():
+    """parameters() gives a dict load_dict accepts, for the same settings."""
+    integ = splat_integrator(accuracy=0.3, weighting='smooth', hsh_order=4, aovs='weight')
+    again = splat_integrator(**integ.parameters())
+    assert again.settings == integ.settings
+
+
+def test_rules_over_several_parameters():
+    with pytest.raises(ValueError, match='cannot both be 0'):
+        read({'emitter_samples': 0, 'bsdf_samples': 0})
+    with pytest.raises(ValueError, match="its 'min_radius'"):
+        read({'min_radius': 5.0, 'max_radius': 4.0})
+
+
+def test_parameters_doc_is_the_table():
+    """docs/parameters.md is generated from the table (and kept so)."""
+    from conftest import ROOT
+    from mi_splat.settings import markdown_table
+    assert markdown_table() in (ROOT / 'docs' / 'parameters.md').read_text()
