@@ -202,7 +202,7 @@ class GlossyMaterials:
             if not (mi.has_flag(flags, GLOSSY) or mi.has_flag(flags, DELTA)):
                 continue
             if mi.has_flag(flags, mi.BSDFFlags.Transmission):
-                continue    # glossy/specular transmission: direct light only, as before
+                continue    # glossy/specular transmission: direct light only
             key = bsdf_id(bsdf)
             if key in seen:
                 continue

@@ -16,7 +16,7 @@ tests (small images only: it launches kernels per record).
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import drjit as dr
 import mitsuba as mi
@@ -45,6 +45,16 @@ class PlacementResult:
 # ``concat(parts)`` joins record sets.
 
 
+@dataclass
+class _Progress:
+    """One kind's progress through the passes."""
+    new: list = field(default_factory=list)    # record sets made, one per pass
+    rays: int = 0
+    made: int = 0
+    left: int = 0       # samples left uncovered at the last pick
+    done: bool = False
+
+
 def _points(gb: GBuffer, index) -> RecordPoints:
     sub = gb.gather(index)
     return RecordPoints(sub.p, sub.n, sub.ng, sub.footprint)
@@ -63,23 +73,23 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
     context manager, times the picking as stage ``'pick'``.
     """
     timer = timer or (lambda name: contextlib.nullcontext())
-    state = [{'new': [], 'rays': 0, 'made': 0, 'left': 0, 'done': False} for _ in kinds]
+    state = [_Progress() for _ in kinds]
     passes, cell = 0, float(start_cell)
     spent = 0
     while True:
         work = []
         with timer('pick'):
             for kind, st in zip(kinds, state):
-                if st['done']:
+                if st.done:
                     continue
                 # (later passes touch few samples; the count is the width)
                 candidates = dr.compress(kind.uncovered())
-                st['left'] = dr.width(candidates)
-                allowed = kind.max_new - st['made']
+                st.left = dr.width(candidates)
+                allowed = kind.max_new - st.made
                 if budget is not None:
                     allowed = min(allowed, budget - spent)
-                if st['left'] == 0 or passes >= max_passes or allowed <= 0:
-                    st['done'] = True
+                if st.left == 0 or passes >= max_passes or allowed <= 0:
+                    st.done = True
                     continue
                 chosen = _pick(candidates, grid, max(1, int(cell)), passes)
                 if dr.width(chosen) > allowed:
@@ -90,12 +100,12 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             break
         for kind, st, chosen in work:
             records, r = kind.add(_points(gb, chosen), passes)
-            st['new'].append(records)
-            st['made'] += len(records)
-            st['rays'] += r
+            st.new.append(records)
+            st.made += len(records)
+            st.rays += r
         passes += 1
         cell = max(1.0, cell * SHRINK)
-    return [PlacementResult(kind.concat(st['new']), passes, st['left'], st['rays'])
+    return [PlacementResult(kind.concat(st.new), passes, st.left, st.rays)
             for kind, st in zip(kinds, state)]
 
 
