@@ -41,6 +41,11 @@ QUAD_PHI = 192
 
 GLOSSY = mi.BSDFFlags.GlossyReflection
 DELTA = mi.BSDFFlags.DeltaReflection
+DIFFUSE_ANY = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
+NOT_DIFFUSE = mi.BSDFFlags.All & ~mi.BSDFFlags.DiffuseReflection   # the lobes records do not serve
+OTHER_LOBES = (mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DeltaReflection
+               | mi.BSDFFlags.GlossyTransmission | mi.BSDFFlags.DeltaTransmission
+               | mi.BSDFFlags.DiffuseTransmission | mi.BSDFFlags.Null)
 
 
 def bsdf_id(bsdf) -> int:
@@ -105,6 +110,7 @@ class Material:
     captured: float = 0.0   # lobe energy fraction kept at that order
     reason: str = ''        # why it is traced
     table: np.ndarray | None = field(default=None, repr=False)   # (BINS, nq, 3)
+    whole: bool = False     # traced whole, diffuse part too (no records at all)
 
 
 def _textured_glossy(bsdf) -> bool:
@@ -114,11 +120,40 @@ def _textured_glossy(bsdf) -> bool:
                     or k.startswith('base_color')) for k in keys)
 
 
+def honours_lobe_mask(bsdf) -> bool:
+    """Whether ``bsdf.eval`` restricts itself to the lobes a context enables
+    (Mitsuba's ``principled`` and ``principledthin`` evaluate every lobe
+    whatever the mask): the diffuse part of a BSDF is told from the rest
+    through the mask, so a BSDF that ignores it cannot be cached."""
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = mi.Vector3f(0.28, 0.0, 0.96)
+    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
+    si.n = mi.Vector3f(0, 0, 1)
+    si.uv = mi.Point2f(0.5)
+    wo = mi.Vector3f(-0.6, 0.0, 0.8)
+    values = []
+    for lobes in (mi.BSDFFlags.DiffuseReflection, mi.BSDFFlags.All & ~DIFFUSE_ANY):
+        ctx = mi.BSDFContext(mi.TransportMode.Radiance, lobes)
+        values.append(np.array(mi.Color3f(bsdf.eval(ctx, si, wo))).ravel())
+    full = np.array(mi.Color3f(bsdf.eval(mi.BSDFContext(), si, wo))).ravel()
+    # each masked value is a part of the whole; an ignored mask gives the whole twice
+    both = np.all(values[0] > 0) and np.all(values[1] > 0)
+    return not (both and np.allclose(values[0], full, rtol=1e-4)
+                and np.allclose(values[1], full, rtol=1e-4))
+
+
 def classify(bsdf, hsh_order, max_order: int) -> Material:
-    """Decide how the glossy lobe of ``bsdf`` is handled (see the module docstring)."""
+    """Decide how the non-diffuse lobes of ``bsdf`` are handled (see the
+    module docstring): cached in radiance records, or traced."""
     flags = bsdf.flags()
     name = bsdf.id() or type(bsdf).__name__
     mid = bsdf_id(bsdf)
+    if not honours_lobe_mask(bsdf):
+        return Material(name, mid, 'traced', whole=True,
+                        reason=f'{bsdf.class_name()} ignores the lobe mask of its context: '
+                               'its diffuse part cannot be told apart, so it is traced whole')
+    if mi.has_flag(flags, mi.BSDFFlags.Transmission) or mi.has_flag(flags, mi.BSDFFlags.Null):
+        return Material(name, mid, 'traced', reason='transmission: traced through')
     if not mi.has_flag(flags, GLOSSY):
         return Material(name, mid, 'traced', reason='specular (delta) reflection')
     if mi.has_flag(flags, mi.BSDFFlags.Anisotropic):
@@ -158,12 +193,15 @@ class GlossyMaterials:
         size = max(ids, default=0) + 1
         lut = np.full(size, NONE, np.uint32)
         traced = np.zeros(size, bool)
+        whole = np.zeros(size, bool)
         for i, m in enumerate(self.cached):
             lut[m.id] = i
         for m in self.traced:
             traced[m.id] = True
+            whole[m.id] = m.whole
         self.lut = mi.UInt32(lut)
         self.traced_lut = mi.Bool(traced)
+        self.whole_lut = mi.Bool(whole)
         self.lut_size = size
         if self.cached:
             nq = self.order * (self.order + 1) // 2
@@ -199,10 +237,8 @@ class GlossyMaterials:
             if bsdf is None:
                 continue
             flags = bsdf.flags()
-            if not (mi.has_flag(flags, GLOSSY) or mi.has_flag(flags, DELTA)):
-                continue
-            if mi.has_flag(flags, mi.BSDFFlags.Transmission):
-                continue    # glossy/specular transmission: direct light only
+            if not flags & OTHER_LOBES and honours_lobe_mask(bsdf):
+                continue    # diffuse reflection only: irradiance records serve it all
             key = bsdf_id(bsdf)
             if key in seen:
                 continue
@@ -211,12 +247,14 @@ class GlossyMaterials:
         return GlossyMaterials(materials)
 
     def lookup(self, bsdf_ptr, active):
-        """Per sample: material index (``NONE`` if none) and whether traced."""
+        """Per sample: material index (``NONE`` if none), whether its
+        non-diffuse lobes are traced, and whether it is traced whole."""
         ids = dr.reinterpret_array(mi.UInt32, bsdf_ptr)
         ok = active & (ids < self.lut_size)
         mat = dr.gather(mi.UInt32, self.lut, ids, ok)
         traced = dr.gather(mi.Bool, self.traced_lut, ids, ok)
-        return dr.select(ok, mat, NONE), ok & traced
+        whole = dr.gather(mi.Bool, self.whole_lut, ids, ok)
+        return dr.select(ok, mat, NONE), ok & traced, ok & whole
 
     def summary(self) -> list:
         return [{'bsdf': m.name, 'mode': m.mode, 'order': m.order,

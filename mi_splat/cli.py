@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import sys
 
@@ -106,9 +107,34 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001
         print(f'error: cannot set variant {args.variant!r}: {e}', file=sys.stderr)
         return 2
+    if mi.variant().startswith('scalar'):
+        print(f'error: variant {args.variant!r}: radiance_cache_splat needs a JIT variant '
+              '(llvm_ad_rgb, cuda_ad_rgb)', file=sys.stderr)
+        return 2
     import mi_splat  # noqa: F401  (registers the plugin)
-    return {'render': _render, 'reference': _reference, 'sweep': _sweep,
-            'walkthrough': _walkthrough, 'budget': _budget}[args.command](args)
+    scene = getattr(args, 'scene', None)
+    if scene is not None and not pathlib.Path(scene).is_file():
+        print(f'error: no scene file {scene}', file=sys.stderr)
+        return 2
+    output = getattr(args, 'output', None)
+    if output is not None:
+        folder = pathlib.Path(output).resolve().parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            probe = folder / f'.mi_splat_write_test_{os.getpid()}'
+            probe.write_bytes(b'')
+            probe.unlink()
+        except OSError as e:
+            print(f'error: cannot write {output}: {e.strerror or e}', file=sys.stderr)
+            return 2
+    try:
+        return {'render': _render, 'reference': _reference, 'sweep': _sweep,
+                'walkthrough': _walkthrough, 'budget': _budget}[args.command](args)
+    except (RuntimeError, ValueError, NotImplementedError) as e:
+        # Mitsuba's parser and the plugin's checks: the first line says what is wrong
+        lines = [line for line in str(e).splitlines() if line.strip()]
+        print(f'error: {lines[-1] if lines else type(e).__name__}', file=sys.stderr)
+        return 1
 
 
 def _reference(args) -> int:

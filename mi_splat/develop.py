@@ -37,10 +37,11 @@ def channel_names(name: str) -> list:
     return [f'{name}.{c}' for c in 'RGB'] if LAYERS[name] == 3 else [name]
 
 
-def _block_mean(film: mi.Film, pos: mi.Point2f, channels: list) -> mi.TensorXf:
+def _block_mean(film: mi.Film, grid, pos: mi.Point2f, channels: list) -> mi.TensorXf:
     """``channels`` accumulated at ``pos`` with the film's filter and divided
-    by the filter weights: an (H, W, C) tensor."""
-    block = mi.ImageBlock(film.crop_size(), film.crop_offset(), len(channels) + 1,
+    by the filter weights: an (H, W, C) tensor of the grid's window."""
+    offset, size = grid.window
+    block = mi.ImageBlock(mi.ScalarVector2u(size), mi.ScalarPoint2i(offset), len(channels) + 1,
                           film.rfilter())
     block.put(pos, channels + [mi.Float(1.0)])
     t = block.tensor()
@@ -65,27 +66,24 @@ def develop_image(film: mi.Film, grid, pos: mi.Point2f, channels: list,
     entry per sample of ``grid``, accumulated at ``pos``), plus, when given,
     ``rays = (ray_channels, ray_pos)``: values along separate camera rays
     (the same C channels), developed on their own weights and added."""
-    w, h = [int(v) for v in film.crop_size()]
+    w, h = grid.window[1]
     box = film.rfilter().is_box_filter() and (grid.width, grid.height) == (w, h)
     if box and rays is None:
         return _pixel_mean(grid, channels)
-    image = _block_mean(film, pos, channels)
+    image = _block_mean(film, grid, pos, channels)
     if rays is not None:
-        image += _block_mean(film, rays[1], rays[0])
+        image += _block_mean(film, grid, rays[1], rays[0])
     return image
 
 
-def develop_layers(film: mi.Film, grid, gb, layers: dict, names, alpha: bool = False,
-                   records=None) -> mi.TensorXf:
-    """The layers ``names`` (in that order; see :data:`LAYERS`) of one
-    render's per-sample ``layers`` as one normalised (H, W, C) image, with
-    the film's filter; ``alpha`` adds the alpha channel after ``rgb``;
-    ``records()`` gives the (H, W, 1) NumPy image of the ``records`` layer."""
+def develop_layers(film: mi.Film, grid, gb, layers: dict, names, alpha: bool = False):
+    """The per-sample layers ``names`` (in that order; see :data:`LAYERS`;
+    not ``records``) of one render's ``layers`` as one normalised (H, W, C)
+    image of the grid's window, with the film's filter; ``alpha`` adds the
+    alpha channel after ``rgb``."""
     rays = layers.get('direct_rays')
     channels, ray_channels = [], []
     for name in names:
-        if name == 'records':
-            continue
         v = layers[name]
         parts = [v.x, v.y, v.z] if LAYERS[name] == 3 else [v]
         channels += parts
@@ -96,15 +94,17 @@ def develop_layers(film: mi.Film, grid, gb, layers: dict, names, alpha: bool = F
         if name == 'rgb' and alpha:
             channels.append(dr.select(gb.hit, 1.0, 0.0))
             ray_channels += [mi.Float(0.0)] if rays is not None else []
-    image = develop_image(film, grid, gb.pos, channels,
-                          (ray_channels, rays[1]) if rays is not None else None)
-    if 'records' not in names:
-        return image
-    # (a per-pixel count, joined on the host)
+    return develop_image(film, grid, gb.pos, channels,
+                         (ray_channels, rays[1]) if rays is not None else None)
+
+
+def with_records(image, names, alpha: bool, records: np.ndarray) -> mi.TensorXf:
+    """``image`` (developed from ``names`` without ``records``) with the
+    per-pixel ``records`` image (H, W, 1) put in its place among ``names``."""
     at = list(names).index('records')
-    before = sum(LAYERS[n] for n in names[:at]) + (1 if alpha and 'rgb' in names[:at] else 0)
+    c = sum(LAYERS[n] + (1 if n == 'rgb' and alpha else 0) for n in names[:at])
     img = np.array(image).reshape(image.shape)
-    return mi.TensorXf(np.concatenate([img[..., :before], records(), img[..., before:]], -1))
+    return mi.TensorXf(np.concatenate([img[..., :c], records, img[..., c:]], -1))
 
 
 def split_layers(image, names, alpha: bool = False) -> dict:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from .brdf import NOT_DIFFUSE, OTHER_LOBES
 from .lights import EmitterSet, LightRouting, shadow_ray
 from . import gbuffer, strata as st
 from .strata import PixelStrata
@@ -112,7 +113,7 @@ def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
 
 def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting,
                  strata: PixelStrata, rays_per_sample: int, emitter_samples: int,
-                 bsdf_samples: int, hide_emitters: bool, transmissive: bool) -> mi.Spectrum:
+                 bsdf_samples: int, hide_emitters: bool) -> mi.Spectrum:
     """Visible emission and direct light along ``rays_per_sample`` camera
     rays of its own per sample of ``grid`` (``strata``: a
     :class:`PixelStrata` over ``spp * rays_per_sample`` points per pixel),
@@ -121,11 +122,10 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     directly), anti-aliases on more samples than the cached light needs.
 
     Exact delta lights and the sampled emitters are estimated for every
-    lobe.  The cached emitters' light is left to the records, except at
-    surfaces whose lobes no record serves: where ``transmissive`` (the scene
-    has BSDFs with transmission lobes, which get neither records nor traced
-    reflection), their hits estimate the cached emitters too, for every lobe
-    but the diffuse reflection that irradiance records serve.
+    lobe.  The cached emitters' light is left to the records, and, on the
+    lobes no record serves (specular, transmission, glossy lobes too sharp
+    for the cache), to the traced lobes (:func:`traced_lobes`), whose rays
+    count the cached emission they find.
     """
     ray, weight, pos = gbuffer.camera_rays(sensor, grid, strata, per_sample=rays_per_sample)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
@@ -146,17 +146,6 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     result += exact_lights(scene, routing.exact, si, bsdf, ctx, active)
     result += sampled_lights(scene, routing.sampled, si, bsdf, ctx, emitter_samples,
                              bsdf_samples, emitter_point(st.EMITTER), bsdf_point(st.BSDF), active)
-    if transmissive and routing.cached:
-        unserved = active & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Transmission)
-        rho = bsdf.eval_diffuse_reflectance(si, unserved)
-        served = gbuffer.receives_records(si, bsdf, rho)
-        no_diffuse = mi.BSDFContext(mi.TransportMode.Radiance,
-                                    mi.BSDFFlags.All & ~mi.BSDFFlags.DiffuseReflection)
-        for group, (lobes, where) in enumerate(((no_diffuse, unserved & served),
-                                                (ctx, unserved & ~served))):
-            result += sampled_lights(scene, routing.cached, si, bsdf, lobes, emitter_samples,
-                                     bsdf_samples, emitter_point(st.EMITTER_T + 2 * group),
-                                     bsdf_point(st.BSDF_T + 2 * group), where)
     return mi.Color3f(result * weight), pos
 
 
@@ -172,13 +161,23 @@ def hit_direct(scene: mi.Scene, routing: LightRouting, sampler: mi.Sampler, si,
     # (Drawn outside the estimator's loop, which would not carry the
     # sampler's state)
     u = sampler.next_2d(active)
+    # A light sample, and where the hit has lobes that are not diffuse
+    # (a mirror, glass, a glossy lobe) a BSDF sample too, with MIS: a light
+    # sample alone finds nothing through a delta lobe, and light that
+    # reaches the hit through a mirror is still its direct light
+    other = active & ((bsdf.flags() & OTHER_LOBES) != 0)
     result += sampled_lights(scene, routing.at_hits, si, bsdf, ctx, 1, 0, lambda j: u, None,
-                             active)
+                             active & ~other)
+    if routing.other_lobes:
+        ub = (sampler.next_1d(other), sampler.next_2d(other))
+        result += sampled_lights(scene, routing.at_hits, si, bsdf, ctx, 1, 1, lambda j: u,
+                                 lambda j: ub, other)
     return result
 
 
 def hit_rays(routing: LightRouting) -> int:
-    """Shadow rays :func:`hit_direct` casts per hit."""
+    """Shadow rays :func:`hit_direct` casts per hit (a BSDF sample's ray at
+    hits with lobes that are not diffuse not counted)."""
     return len(routing.exact) + (1 if routing.at_hits else 0)
 
 
@@ -192,23 +191,22 @@ def direct_rays(routing: LightRouting, rays_per_sample: int, emitter_samples: in
     return n * rays_per_sample
 
 
-GLOSSY_OR_SPECULAR = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DeltaReflection
-
-
 @dr.syntax
-def traced_reflection(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vector3f,
-                      active: mi.Bool, samples: int, incident) -> mi.Spectrum:
-    """Indirect light reflected by the glossy and specular lobes along the
-    camera rays, where ``active``: ``samples`` BSDF samples of those lobes
-    only, each ray's incident radiance given by ``incident(sampler, ray,
-    active)`` (which excludes the emission that direct light has at its
-    hit, and includes the cached emitters': see
-    :meth:`mi_splat.lights.LightRouting.cached_emission`)."""
+def traced_lobes(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vector3f,
+                 active: mi.Bool, samples: int, incident, lobes=NOT_DIFFUSE) -> mi.Spectrum:
+    """Indirect light that the BSDF's ``lobes`` (by default every lobe but
+    the diffuse reflection records serve: specular and glossy reflection,
+    transmission, null) send along the camera rays, where ``active``:
+    ``samples`` BSDF samples of those lobes only, each ray's incident
+    radiance given by ``incident(sampler, ray, active)`` (which excludes
+    the emission that direct light has at its hit, includes the cached
+    emitters' (:meth:`mi_splat.lights.LightRouting.cached_emission`), and
+    follows the path further where ``max_depth`` allows)."""
     ray = mi.Ray3f(o, d)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
     active = mi.Bool(active) & si.is_valid()
     bsdf = si.bsdf()
-    ctx = mi.BSDFContext(mi.TransportMode.Radiance, GLOSSY_OR_SPECULAR)
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, lobes)
     result = mi.Spectrum(0.0)
     i = mi.UInt32(0)
     while i < samples:

@@ -7,10 +7,12 @@ the data the splatting needs at every visible point (paper, Fig. 3).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from .brdf import NONE
 from .soa import SoA
@@ -32,6 +34,8 @@ class SampleGrid:
     origin: tuple       # absolute film pixel of grid pixel (0, 0)
     crop_offset: tuple  # film crop window, for the sensor's sample space
     crop_size: tuple
+    first: int = 0      # index of the grid's first sample in the whole film (bands)
+    band: tuple = None  # (offset, size) of the pixels a band develops; None: the crop window
 
     @property
     def count(self) -> int:
@@ -61,6 +65,27 @@ class SampleGrid:
         offset = tuple(int(v) for v in film.crop_offset())
         return SampleGrid(w, h, 1, offset, offset, (w, h))
 
+    @property
+    def window(self) -> tuple:
+        """(offset, size) of the film pixels this grid develops."""
+        return self.band if self.band is not None else (self.crop_offset, self.crop_size)
+
+    def bands(self, max_samples: int) -> list:
+        """The grid cut into horizontal bands of at most ``max_samples``
+        samples (whole rows; one band where the film samples its filter's
+        border, whose samples reach across bands)."""
+        rows = max(1, max_samples // max(1, self.width * self.spp))
+        if rows >= self.height or self.origin != self.crop_offset:
+            return [self]
+        out = []
+        for y0 in range(0, self.height, rows):
+            h = min(rows, self.height - y0)
+            offset = (self.origin[0], self.origin[1] + y0)
+            out.append(dataclasses.replace(self, height=h, origin=offset,
+                                           first=self.first + y0 * self.width * self.spp,
+                                           band=(offset, (self.width, h))))
+        return out
+
     def pixel_of(self, index):
         """Grid pixel (x, y) of sample ``index``, as unsigned integers."""
         q = index // self.spp if self.spp > 1 else index
@@ -80,11 +105,13 @@ class GBuffer(SoA):
     ``d`` the camera ray; ``weight`` the sensor's sampling weight; ``mat``
     the glossy material whose lobe radiance records serve
     (:mod:`mi_splat.brdf`; ``NONE`` elsewhere); ``traced`` whether the
-    sample's glossy or specular reflection of indirect light is traced.
+    sample's non-diffuse lobes (specular, transmission, glossy lobes the
+    cache cannot serve) are traced; ``whole`` whether its BSDF is traced
+    whole (a BSDF whose diffuse part cannot be told apart: no records).
     """
 
     FIELDS = ('p', 'n', 'ng', 'rho', 'hit', 'valid', 'footprint', 'pos',
-              'o', 'd', 'weight', 'mat', 'traced')
+              'o', 'd', 'weight', 'mat', 'traced', 'whole')
 
 
 def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,
@@ -124,6 +151,52 @@ def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,
     return ray, weight, pos
 
 
+ALBEDO_NODES = 8    # Gauss-Legendre nodes in cos(theta) of the diffuse albedo estimate
+ALBEDO_AZIMUTHS = 2
+
+
+def _albedo_quadrature():
+    """Outgoing directions (local, z up) and weights that integrate a
+    function of the outgoing direction against cos(theta) / pi over the
+    hemisphere: Gauss-Legendre in cos(theta) (the integrand is smooth in it,
+    Fresnel factors included), uniform in azimuth."""
+    x, w = np.polynomial.legendre.leggauss(ALBEDO_NODES)
+    c, w = 0.5 * (x + 1.0), 0.5 * w                  # nodes in cos(theta) on [0, 1]
+    out = []
+    for ci, wi in zip(c, w):
+        si = float(np.sqrt(max(0.0, 1.0 - ci * ci)))
+        for k in range(ALBEDO_AZIMUTHS):
+            phi = 2.0 * np.pi * (k + 0.25) / ALBEDO_AZIMUTHS
+            # int g cos / pi dw = int_0^1 2 c g dc (uniform azimuth)
+            out.append(((float(si * np.cos(phi)), float(si * np.sin(phi)), float(ci)),
+                        float(2.0 * ci * wi / ALBEDO_AZIMUTHS)))
+    return out
+
+
+def diffuse_reflectance(si: mi.SurfaceInteraction3f, bsdf, active=True) -> mi.Color3f:
+    """The directional albedo of the BSDF's *diffuse lobe* at ``si``: the
+    reflectance ``rho`` with which irradiance records give outgoing radiance
+    ``rho / pi E`` (Eq. 6), exact under uniform incident light.
+
+    Only the diffuse reflection lobe is enabled (``BSDF.eval_diffuse_
+    reflectance`` falls back to pi f(w_i, n) of the whole BSDF where a plugin
+    does not define it: a rough conductor would get a diffuse term it does
+    not have, a blend or a mask the whole of their diffuse child), and its
+    cosine-weighted integral over the outgoing directions on the viewer's
+    side is taken by a fixed quadrature (:func:`_albedo_quadrature`, 16
+    evaluations): exact for a Lambertian lobe, within 0.1% for ``plastic``'s
+    Fresnel-weighted one (pi f(w_i, n) alone is 5% too bright there, and
+    ``plastic``'s ``eval_diffuse_reflectance`` 4%)."""
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, mi.BSDFFlags.DiffuseReflection)
+    side = dr.select(mi.Frame3f.cos_theta(si.wi) >= 0, 1.0, -1.0)
+    rho = mi.Color3f(0.0)
+    for (x, y, z), weight in _albedo_quadrature():
+        # (Mitsuba's eval includes the cosine: eval / cos integrates f cos)
+        wo = mi.Vector3f(x, y, z * side)
+        rho += mi.Color3f(bsdf.eval(ctx, si, wo, active)) * (dr.pi * weight / z)
+    return rho
+
+
 def receives_records(si: mi.SurfaceInteraction3f, bsdf, rho) -> mi.Bool:
     """Whether a camera ray's hit gets irradiance records: a surface whose
     side facing the ray reflects diffusely."""
@@ -146,17 +219,17 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     bsdf = si.bsdf(ray)
     hit = si.is_valid()
 
-    rho = dr.select(hit, bsdf.eval_diffuse_reflectance(si, hit), 0.0)
-
     front = mi.Frame3f.cos_theta(si.wi) > 0
+    if materials is not None and materials.materials:
+        mat, traced, whole = materials.lookup(bsdf, hit)
+        mat = dr.select(front, mat, NONE)        # radiance records serve the facing side
+    else:
+        mat, traced, whole = mi.UInt32(NONE), mi.Bool(False), mi.Bool(False)
+    rho = dr.select(hit & ~whole, diffuse_reflectance(si, bsdf, hit), 0.0)
+
     valid = receives_records(si, bsdf, rho)
     n = dr.select(front, si.sh_frame.n, -si.sh_frame.n)
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
-
-    if materials is not None and materials.materials:
-        mat, traced = materials.lookup(bsdf, hit & front)
-    else:
-        mat, traced = mi.UInt32(NONE), mi.Bool(False)
 
     # World-space size of one pixel at the hit: distance between the ray and
     # its one-pixel differentials at depth t
@@ -171,4 +244,4 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
                    hit=hit, valid=valid, footprint=footprint, pos=pos,
                    o=mi.Point3f(ray.o), d=mi.Vector3f(ray.d),
                    weight=mi.Color3f(weight), mat=mi.UInt32(dr.select(hit, mat, NONE)),
-                   traced=hit & traced).eval()
+                   traced=hit & traced, whole=hit & whole).eval()

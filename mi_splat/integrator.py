@@ -9,6 +9,7 @@ This is the plugin's Mitsuba face: parameters (:mod:`mi_splat.settings`),
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import drjit as dr
 import mitsuba as mi
@@ -20,7 +21,7 @@ from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings, Stratification
 from .kinds import IrradianceKind, RadianceKind
 from .lights import LightRouting
-from .pipeline import SceneContext, StageTimer, render_samples
+from .pipeline import SceneContext, StageTimer, prepare, render_samples
 from .records import RadianceCache, RecordCache
 from .splat import SplatBuffer, SplatTarget, Weighting
 
@@ -127,12 +128,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         sensor = _sensor(scene, sensor)
         film = sensor.film()
         with dr.suspend_grad():
-            gb, grid, layers = self._render_samples(scene, sensor, seed, spp)
-            film.prepare(self.aov_names())
             alpha = mi.has_flag(film.flags(), mi.FilmFlags.Alpha)
             names = ('rgb',) + self.settings.aov_layers
-            image = _develop(film, grid, gb, layers, names, alpha,
-                             lambda: self._record_count_image(sensor))
+            _check_memory(sensor, spp, self.settings.band_samples, names, alpha)
+            film.prepare(self.aov_names())
+            image = self._render_image(scene, sensor, seed, spp, names, alpha)
             return _to_film(film, image, 4 if alpha else 3)
 
     def render_layers(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
@@ -152,10 +152,10 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             raise ValueError(f'radiance_cache_splat: unknown layers {sorted(unknown)}')
         sensor = _sensor(scene, sensor)
         names = tuple(names)
+        _check_memory(sensor, spp, self.settings.band_samples, names, False)
         with dr.suspend_grad():
-            gb, grid, layers = self._render_samples(scene, sensor, seed, spp, max_new_records)
-            image = _develop(sensor.film(), grid, gb, layers, names, False,
-                             lambda: self._record_count_image(sensor))
+            image = self._render_image(scene, sensor, seed, spp, names, False,
+                                       max_new_records)
         return develop.split_layers(image, names)
 
     def render_frame(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
@@ -171,13 +171,33 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         return self.render_layers(scene, sensor, seed, spp, names=('rgb', 'indirect'),
                                   max_new_records=max_new_records)
 
-    def _render_samples(self, scene, sensor, seed, spp, budget=None):
+    def _render_image(self, scene, sensor, seed, spp, names, alpha, budget=None):
+        """Algorithm 2 (:func:`mi_splat.pipeline.render_samples`) over the
+        film, band by band where it has more than ``band_samples`` samples
+        (the bands share the caches: a band's records serve the next), each
+        band developed into the layers ``names`` as soon as it is done; one
+        (H, W, C) image."""
+        bands, stats = [], []
+        plain = tuple(n for n in names if n != 'records')
         timer = StageTimer(self.settings.stage_timing)
         with timer('tables'):
             ctx = self.bind(scene)
-        gb, grid, layers, self.stats = render_samples(ctx, self._kinds(ctx), self.settings,
-                                                      sensor, seed, spp, timer, budget)
-        return gb, grid, layers
+        parts = prepare(sensor, seed, spp, self.settings.band_samples)
+        for sampler, grid in parts:
+            left = None if budget is None else max(0, budget - sum(
+                st['new_records'] + st['new_radiance_records'] for st in stats))
+            gb, grid, layers, st = render_samples(ctx, self._kinds(ctx), self.settings, sensor,
+                                                  sampler, grid, seed, timer, left)
+            bands.append(_develop(sensor.film(), grid, gb, layers, plain, alpha))
+            stats.append(st)
+            del gb, layers            # (a band's samples are freed before the next)
+            timer = StageTimer(self.settings.stage_timing)
+        self.stats = _join_stats(stats)
+        image = bands[0] if len(bands) == 1 else mi.TensorXf(
+            np.concatenate([np.array(b).reshape(b.shape) for b in bands], axis=0))
+        if 'records' in names:
+            image = develop.with_records(image, names, alpha, self._record_count_image(sensor))
+        return image
 
     def _kinds(self, ctx: SceneContext) -> list:
         """The kinds of record this scene needs: none where ``max_depth`` < 3,
@@ -239,7 +259,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
     def bind(self, scene) -> SceneContext:
         """The :class:`mi_splat.pipeline.SceneContext` of ``scene``: its
-        glossy materials, light routing and transmissive BSDFs, built when
+        glossy materials and light routing, built when
         the scene changes.  Records are reused across renders of the same
         scene only (rendering another scene clears the caches).
 
@@ -261,8 +281,6 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 materials=GlossyMaterials.of(scene, s.hsh_order, s.max_hsh_order),
                 # Where each emitter's light goes (exact, sampled, cached)
                 routing=LightRouting(scene, s.direct_light, self._indirect_enabled),
-                transmissive=any(mi.has_flag(sh.bsdf().flags(), mi.BSDFFlags.Transmission)
-                                 for sh in shapes if sh.bsdf() is not None),
                 record_settings=self.record_settings, path=self._path)
         self.context.scene = scene
         self._scene_key, self._scene_shapes = key, shapes
@@ -320,10 +338,65 @@ _develop = develop.develop_layers
 _to_film = develop.to_film
 
 
+BYTES_PER_SAMPLE = 300    # resident per sample of a band while it renders (measured: below)
+
+
+def _check_memory(sensor, spp, band_samples, names, alpha):
+    """Refuse, before anything runs, a render that cannot fit in memory: a
+    band's samples (BYTES_PER_SAMPLE each; a 3840 x 2160 x 4 spp render in 8
+    bands peaked at 1.44 GB) and the film's pixels, held three times over
+    (the developed image, the film's block, the result), against the
+    machine's memory (LLVM backend; other backends are not checked)."""
+    if not mi.variant().startswith('llvm'):
+        return
+    try:
+        total = os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
+    except (ValueError, OSError, AttributeError):
+        return
+    film = sensor.film()
+    w, h = [int(v) for v in film.crop_size()]
+    spp = spp or sensor.sampler().sample_count()
+    channels = sum(develop.LAYERS[n] for n in names) + (1 if alpha else 0) + 1
+    need = min(w * h * spp, band_samples) * BYTES_PER_SAMPLE + 3 * w * h * channels * 4
+    if need > 0.9 * total:
+        raise MemoryError(
+            f'radiance_cache_splat: a {w} x {h} render of {channels} channels needs about '
+            f'{need / 2**30:.1f} GiB, more than this machine has ({total / 2**30:.1f} GiB): '
+            'render fewer layers or a smaller film')
+
+
+def _join_stats(parts: list) -> dict:
+    """The stats of a render made in bands: counts summed, the caches'
+    sizes and coverage of the end, stage times summed."""
+    if len(parts) == 1:
+        return {**parts[0], 'bands': 1}
+    last = parts[-1]
+    out = dict(last)
+    for key in ('new_records', 'new_radiance_records', 'uncovered', 'rays', 'samples',
+                'splat_pairs', 'invalid_samples'):
+        out[key] = sum(p[key] for p in parts)
+    out['passes'] = max(p['passes'] for p in parts)
+    out['converged'] = out['uncovered'] == 0
+    served = sum(p['samples'] for p in parts)
+    out['covered'] = sum(p['covered'] * p['samples'] for p in parts) / max(served, 1)
+    out['seconds'] = {k: sum(p['seconds'][k] for p in parts) for k in last['seconds']}
+    out['bands'] = len(parts)
+    return out
+
+
+SENSORS = ('PerspectiveCamera', 'ThinLensCamera', 'OrthographicCamera')
+
+
 def _sensor(scene, sensor):
     if isinstance(sensor, int):
         sensors = scene.sensors()
         if not 0 <= sensor < len(sensors):
             raise IndexError(f'radiance_cache_splat: sensor index {sensor} out of range')
-        return sensors[sensor]
+        sensor = sensors[sensor]
+    if sensor.class_name() not in SENSORS:
+        raise NotImplementedError(
+            f'radiance_cache_splat: a {sensor.class_name()} cannot be splatted onto (records '
+            f'are projected into the image): use one of {", ".join(SENSORS)}'
+            + (' (a batch sensor: render each of its views with its own sensor)'
+               if sensor.class_name() == 'BatchSensor' else ''))
     return sensor

@@ -331,6 +331,12 @@ class LightRouting:
         # At a record's hit every emitter not exact is sampled, as the scene has it
         others = [e for e in emitters if not any(e is x for x in exact)]
         self.at_hits = EmitterSet(others, scene.environment(), surface=True)
+        # Whether some surface has lobes that are not diffuse (mirrors,
+        # glass, glossy lobes): next-event estimates at hits then add a BSDF
+        # sample there (mi_splat.direct.hit_direct)
+        from .brdf import OTHER_LOBES
+        self.other_lobes = any(sh.bsdf() is not None and sh.bsdf().flags() & OTHER_LOBES
+                               for sh in scene.shapes())
 
     @staticmethod
     def none() -> 'LightRouting':
@@ -338,6 +344,7 @@ class LightRouting:
         routing = LightRouting.__new__(LightRouting)
         routing.mode, routing.routes, routing.exact = 'none', [], []
         routing.sampled = routing.cached = routing.at_hits = EmitterSet([])
+        routing.other_lobes = False
         return routing
 
     def summary(self) -> list:

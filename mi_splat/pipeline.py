@@ -52,6 +52,8 @@ class RenderStats(TypedDict):
     splat_pairs: int            # (record, sample) pairs enumerated by the splat
     harmonics: dict             # glossy materials, HSH order, coefficients, pair counts
     seconds: dict               # per stage (StageTimer.STAGES) and 'total'
+    invalid_samples: int        # samples (and direct-light rays) with NaN or negative light
+    bands: int                  # bands of rows the film was rendered in (band_samples)
 
 
 class StageTimer:
@@ -90,7 +92,6 @@ class SceneContext:
     scene: mi.Scene
     routing: LightRouting       # where each emitter's light goes
     materials: object           # mi_splat.brdf.GlossyMaterials
-    transmissive: bool          # some BSDF transmits (gets the cached emitters directly)
     record_settings: RecordSettings
     path: object = None         # Mitsuba's `path` for bounces beyond the first (max_depth > 3)
 
@@ -130,17 +131,17 @@ class KindRun:
         return self.kind.cache.RECORDS.concat(parts)
 
 
-def render_samples(ctx: SceneContext, kinds: list, settings, sensor, seed: int, spp: int,
-                   timer: StageTimer, budget: int | None = None):
-    """Algorithm 2 over every sample of ``sensor``'s film with ``kinds`` of
-    record (none: no cached light).  Returns the G-buffer, the sample grid,
+def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, grid,
+                   seed: int, timer: StageTimer, budget: int | None = None):
+    """Algorithm 2 over every sample of ``grid`` (the film of ``sensor``, or
+    a band of it: :func:`prepare`) with ``kinds`` of record (none: no
+    cached light).  Returns the G-buffer, the sample grid,
     the per-sample layers (``rgb``, ``direct``, ``indirect``, ``glossy``,
     ``irradiance``, ``weight``, and ``direct_rays``: the direct light's own
     rays where they are developed apart) and the :class:`RenderStats`.
     ``budget`` bounds the new records of all kinds together (progressive
     frames)."""
     scene = ctx.scene
-    sampler, grid = _prepare(sensor, seed, spp)
     # glossy lobes the records serve, cached or traced
     glossy = bool(kinds) and bool(ctx.materials.materials)
 
@@ -163,8 +164,10 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, seed: int, 
     with timer('compose'):
         layers = _compose(gb, grid, runs, Ld, Lt)                     # Eq. (1), combine
         layers['direct_rays'] = direct_rays
+        invalid = _drop_invalid(layers)
 
     stats = _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy)
+    stats['invalid_samples'] = invalid
     return gb, grid, layers, stats
 
 
@@ -172,23 +175,34 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, seed: int, 
 #                                   Stages
 # =============================================================================
 
-def _prepare(sensor, seed, spp):
-    """A seeded clone of the sensor's sampler and the sample grid."""
+def prepare(sensor, seed, spp, max_samples: int):
+    """The sample grid of the sensor's film, cut into bands of at most
+    ``max_samples`` samples, each with a seeded clone of the sensor's
+    sampler: ``[(sampler, grid), ...]``."""
     film = sensor.film()
-    sampler = sensor.sampler().clone()
+    proto = sensor.sampler().clone()
     if spp != 0:
-        sampler.set_sample_count(spp)
-    spp = sampler.sample_count()
-    sampler.set_samples_per_wavefront(spp)
-    grid = SampleGrid.of(film, spp)
-    sampler.seed(dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF), grid.count)
-    return sampler, grid
+        proto.set_sample_count(spp)
+    spp = proto.sample_count()
+    proto.set_samples_per_wavefront(spp)
+    bands = SampleGrid.of(film, spp).bands(max_samples)
+    out = []
+    for i, grid in enumerate(bands):
+        sampler = proto.clone() if i else proto
+        band_seed = int(seed) if i == 0 else hash((int(seed), i)) & 0xFFFFFFFF
+        sampler.seed(dr.opaque(mi.UInt32, band_seed & 0xFFFFFFFF), grid.count)
+        out.append((sampler, grid))
+    return out
 
 
 def strata(grid, seed, per_sample):
     """Stratified points over each pixel, per render seed, for ``per_sample``
-    estimates per sample of ``grid``."""
-    return PixelStrata(dr.arange(mi.UInt32, grid.count * per_sample), grid.spp * per_sample,
+    estimates per sample of ``grid`` (indexed over the whole film, so that
+    bands do not repeat each other's patterns)."""
+    lane = dr.arange(mi.UInt32, grid.count * per_sample)
+    if grid.first:
+        lane += dr.opaque(mi.UInt32, grid.first * per_sample)
+    return PixelStrata(lane, grid.spp * per_sample,
                        (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF)
 
 
@@ -223,7 +237,7 @@ def _direct(ctx, settings, sensor, grid, seed):
     routing = ctx.routing if settings.max_depth != 1 else LightRouting.none()
     L, pos = direct.image_direct(ctx.scene, sensor, grid, routing, strata(grid, seed, D), D,
                                  settings.emitter_samples, settings.bsdf_samples,
-                                 settings.hide_emitters, ctx.transmissive)
+                                 settings.hide_emitters)
     dr.eval(L)
     if D == 1:
         return L, None
@@ -240,11 +254,17 @@ def _traced(ctx, settings, sampler, gb: GBuffer, glossy: bool):
     count = int(dr.count(gb.traced)[0])
     if count == 0:
         return mi.Color3f(0.0), 0
-    Lt = direct.traced_reflection(
-        ctx.scene, sampler, gb.o, gb.d, gb.traced, settings.trace_samples,
-        lambda s, ray, active: incident_radiance(ctx.scene, ctx.routing, s, ray,
-                                                 ctx.record_settings.extra_bounces, ctx.path,
-                                                 active))
+
+    def incident(s, ray, active):
+        return incident_radiance(ctx.scene, ctx.routing, s, ray,
+                                 ctx.record_settings.extra_bounces, ctx.path, active)
+    # every lobe but the diffuse reflection records serve; every lobe of a
+    # BSDF traced whole
+    Lt = direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.traced & ~gb.whole,
+                             settings.trace_samples, incident)
+    if dr.any(gb.whole):
+        Lt += direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.whole,
+                                  settings.trace_samples, incident, mi.BSDFFlags.All)
     dr.eval(Lt)
     return mi.Color3f(Lt), count * settings.trace_samples * 2
 
@@ -265,6 +285,33 @@ def _compose(gb, grid, runs, Ld, Lt) -> dict:
               'irradiance': mi.Color3f(E), 'weight': mi.Float(w)}
     dr.eval(*layers.values())
     return layers
+
+
+def _drop_invalid(layers) -> int:
+    """Samples whose light is not finite or negative (a BSDF or texture that
+    gives NaN or negative values): reported once per render with their
+    count, and set to zero so that the image's filter does not spread them."""
+    bad = mi.Bool(False)
+    for c in layers['rgb']:
+        bad |= ~dr.isfinite(c) | (c < 0)
+    count = int(dr.count(bad)[0])
+    rays = layers['direct_rays']
+    ray_bad = None
+    if rays is not None:
+        ray_bad = mi.Bool(False)
+        for c in rays[0]:
+            ray_bad |= ~dr.isfinite(c) | (c < 0)
+        count += int(dr.count(ray_bad)[0])
+    if count == 0:
+        return 0
+    mi.Log(mi.LogLevel.Warn,
+           f'radiance_cache_splat: {count} samples with non-finite or negative light (a BSDF, '
+           'emitter or texture gives NaN or negative values); set to zero')
+    for name in ('rgb', 'direct', 'indirect', 'glossy', 'irradiance'):
+        layers[name] = dr.select(bad, 0.0, layers[name])
+    if rays is not None:
+        layers['direct_rays'] = (dr.select(ray_bad, 0.0, rays[0]), rays[1])
+    return count
 
 
 def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> RenderStats:

@@ -120,11 +120,41 @@ class RecordCache:
 
     @classmethod
     def load(cls, path: str | os.PathLike):
-        """Read records written by :meth:`save` (for the current variant)."""
-        with np.load(path) as f:
-            arrays = {k: f[k] for k in f.files}
+        """Read records written by :meth:`save` (for the current variant).
+        A file that is not such a cache (another file type, missing or
+        misshapen arrays, non-finite values) raises ``ValueError`` saying
+        what is wrong."""
+        try:
+            f = np.load(path, allow_pickle=False)
+            if not isinstance(f, np.lib.npyio.NpzFile):
+                raise ValueError('a single array, not an .npz archive of records')
+            with f:
+                arrays = {k: f[k] for k in f.files}
+        except (OSError, ValueError, EOFError) as e:
+            raise ValueError(f'{cls.__name__}.load({str(path)!r}): not a record cache '
+                             f'written by save(): {e}') from None
         accuracy = float(arrays.pop('accuracy', np.nan))
+        cls._check(arrays, path)
         return cls.from_numpy(arrays, None if np.isnan(accuracy) else accuracy)
+
+    @classmethod
+    def _check(cls, arrays: dict, path):
+        who = f'{cls.__name__}.load({str(path)!r})'
+        missing = [k for k in cls.RECORDS.FIELDS + cls.RECORDS.META if k not in arrays]
+        if missing:
+            raise ValueError(f'{who}: missing arrays {missing} (found {sorted(arrays)})')
+        meta = {k: arrays[k].item() for k in cls.RECORDS.META}
+        empty = cls.RECORDS.empty(**meta).to_numpy()
+        K = arrays['R'].shape[0] if arrays['R'].ndim == 1 else -1
+        for k in cls.RECORDS.FIELDS:
+            want = (K,) + empty[k].shape[1:]
+            if arrays[k].shape != want:
+                raise ValueError(f'{who}: array {k!r} has shape {arrays[k].shape}, '
+                                 f'expected {want}')
+            if not np.all(np.isfinite(arrays[k])) and k != 'R':
+                raise ValueError(f'{who}: array {k!r} has non-finite values')
+        if K and not np.all(arrays['R'] > 0):
+            raise ValueError(f"{who}: array 'R' has values that are not positive")
 
 
 class RadianceCache(RecordCache):

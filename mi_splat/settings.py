@@ -126,8 +126,10 @@ PARAMETERS = (
         "emitters; 2: direct light; 3: direct light plus the first indirect bounce from "
         "the records (the paper's setting); larger values let the records gather further "
         "bounces with ``path``.")),
-    Param('hemisphere_samples', int, 512, lo=8, doc=(
-        "Rays per record, stratified as M x 2M cells (rounded to that shape). The default "
+    Param('hemisphere_samples', int, 512, lo=8, hi=65536, doc=(
+        "Rays per record, stratified as M x 2M cells (rounded to that shape); at most "
+        "65536 (a record's rays are one wavefront: 2^22 lanes hold 64 records of 65536). "
+        "The default "
         "was chosen on the speed-against-accuracy chart of the sun-and-sky Sponza "
         "(``docs/charts/sponza_sun_sky_512.png``).")),
     Param('min_radius', float, 2.0, lo=0.0, lo_open=True, doc=(
@@ -187,6 +189,12 @@ PARAMETERS = (
         "BSDF samples per pixel sample for glossy lobes too sharp for the cache, and for "
         "specular (delta) reflection: their indirect light is traced rather than "
         "interpolated.")),
+    Param('band_samples', int, 1 << 22, lo=1 << 12, hi=1 << 31, doc=(
+        "Most image samples rendered at once: a film with more is rendered in "
+        "horizontal bands of whole rows that share the record caches (a band's records "
+        "serve the next), so that memory stays bounded whatever the image size (about "
+        "300 bytes per sample of a band are resident while it renders). Films that "
+        "sample their filter's border render in one band.")),
     Param('stage_timing', bool, True, doc=(
         "Synchronise the device at the end of each stage so that "
         "``stats['seconds']`` gives each stage's own time (Dr.Jit runs kernels "

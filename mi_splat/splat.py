@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from .gbuffer import GBuffer, SampleGrid
 from .records import RecordSet
@@ -154,12 +155,37 @@ def project(sensor: mi.Sensor, p: mi.Point3f):
     the sensor's own projection (``Sensor.sample_direction``), and whether
     each lies in front of the near plane (the projection mirrors points
     behind the camera instead of rejecting them)."""
+    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
+    local = sensor.world_transform().inverse() @ p
+    in_front = local.z > near
+    if sensor.class_name() == 'OrthographicCamera':
+        # (no sample_direction: the projection is affine in camera space)
+        return _parallel_projection(sensor)(local), in_front
     it = dr.zeros(mi.Interaction3f, dr.width(p))
     it.p = p
     ds, _ = sensor.sample_direction(it, mi.Point2f(0.5))
-    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
-    in_front = (sensor.world_transform().inverse() @ p).z > near
     return ds.uv, in_front
+
+
+def _parallel_projection(sensor: mi.Sensor):
+    """The film position (pixels, relative to the crop window) of a
+    camera-space point for a parallel projection, from the origins of three
+    of the sensor's own rays (sample positions (0, 0), (1, 0), (0, 1))."""
+    to_camera = sensor.world_transform().inverse()
+    origins = []
+    for u in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)):
+        ray, _ = sensor.sample_ray(0.0, 0.0, mi.ScalarPoint2f(*u), mi.ScalarPoint2f(0.5))
+        o = to_camera @ ray.o
+        origins.append(np.array([o[0], o[1]], np.float64).ravel())
+    M = np.linalg.inv(np.stack([origins[1] - origins[0], origins[2] - origins[0]], 1))
+    size = [float(v) for v in sensor.film().crop_size()]
+    o0 = origins[0]
+
+    def uv(local):
+        dx, dy = local.x - float(o0[0]), local.y - float(o0[1])
+        return mi.Point2f((float(M[0, 0]) * dx + float(M[0, 1]) * dy) * size[0],
+                          (float(M[1, 0]) * dx + float(M[1, 1]) * dy) * size[1])
+    return uv
 
 
 def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accuracy: float):

@@ -39,3 +39,24 @@ def test_render_command_reports_bad_scene(tmp_path):
         capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode != 0
     assert 'missing.xml' in proc.stderr
+
+
+def _cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, '-m', 'mi_splat', *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_cli_rejects_bad_input_in_one_line(tmp_path):
+    broken = tmp_path / 'broken.xml'
+    broken.write_text('<scene version="3.0.0"><shape type="nosuchshape"/></scene>')
+    proc = _cli('--variant', VARIANT, 'render', str(broken), '-o', str(tmp_path / 'x.exr'))
+    assert proc.returncode == 1 and proc.stderr.startswith('error: ')
+    assert len(proc.stderr.strip().splitlines()) == 1 and 'nosuchshape' in proc.stderr
+    not_a_folder = tmp_path / 'file.txt'     # (unwritable even for root)
+    not_a_folder.write_text('')
+    proc = _cli('--variant', VARIANT, 'render', str(SCENES / 'cornell_box.xml'),
+                '-o', str(not_a_folder / 'x.exr'))
+    assert proc.returncode == 2 and 'cannot write' in proc.stderr
+    proc = _cli('--variant', 'scalar_rgb', 'render', str(SCENES / 'cornell_box.xml'), '-o',
+                str(tmp_path / 'x.exr'))
+    assert proc.returncode == 2 and 'JIT variant' in proc.stderr

@@ -74,3 +74,90 @@ def test_no_nan_or_inf_in_any_layer():
         assert img.min() >= 0, name
     for name, arr in integ.cache.to_numpy().items():
         assert np.all(np.isfinite(arr)), name
+
+
+@pytest.mark.parametrize('what', ['text', 'one_array', 'missing', 'shape', 'nan'])
+def test_bad_cache_file_is_rejected_with_its_reason(tmp_path, what):
+    from mi_splat import RecordCache
+    path = tmp_path / 'bad.npz'
+    arrays = {'p': np.zeros((2, 3)), 'n': np.zeros((2, 3)), 'E': np.zeros((2, 3)),
+              'R': np.ones(2), 'grad_r': np.zeros((2, 3, 3)), 'grad_t': np.zeros((2, 3, 3))}
+    if what == 'text':
+        path.write_text('not a cache')
+        reason = 'not a record cache'
+    elif what == 'one_array':
+        path = tmp_path / 'bad.npy'
+        np.save(path, np.zeros(3))
+        reason = 'not an .npz archive'
+    else:
+        if what == 'missing':
+            del arrays['E']
+            reason = "missing arrays \\['E'\\]"
+        elif what == 'shape':
+            arrays['grad_t'] = np.zeros((2, 3))
+            reason = "'grad_t' has shape"
+        else:
+            arrays['E'][1, 0] = np.nan
+            reason = "'E' has non-finite values"
+        np.savez(path, **arrays)
+    with pytest.raises(ValueError, match=reason):
+        RecordCache.load(path)
+
+
+def test_nan_reflectance_is_reported_and_kept_out_of_the_image():
+    d = mi.cornell_box()
+    d['sensor']['film'].update(width=24, height=24)
+    d['white']['reflectance'] = {'type': 'rgb', 'value': [float('nan'), 0.5, 0.5]}
+    scene = mi.load_dict(d)
+    integ = splat_integrator(hemisphere_samples=32)
+    img = np.array(mi.render(scene, integrator=integ, spp=2))
+    assert integ.stats['invalid_samples'] > 0
+    assert np.all(np.isfinite(img))
+
+
+def test_unsupported_sensor_says_why():
+    d = mi.cornell_box()
+    d['sensor'] = {'type': 'batch', 'a': {'type': 'perspective'}, 'b': {'type': 'perspective'},
+                   'film': {'type': 'hdrfilm', 'width': 32, 'height': 16}}
+    scene = mi.load_dict(d)
+    with pytest.raises(Exception) as e:
+        mi.render(scene, integrator=splat_integrator(), spp=1)
+    chain, err = [], e.value
+    while err is not None:
+        chain.append(str(err))
+        err = err.__cause__
+    assert any('BatchSensor cannot be splatted' in m for m in chain), chain
+
+
+def test_orthographic_sensor_matches_path():
+    d = mi.cornell_box()
+    T = mi.ScalarTransform4f
+    d['sensor'] = {'type': 'orthographic',
+                   'to_world': T().look_at(origin=[0, 0, 3.9], target=[0, 0, 0], up=[0, 1, 0])
+                   @ T().scale([1.1, 1.1, 1]),
+                   'film': {'type': 'hdrfilm', 'width': 40, 'height': 32,
+                            'rfilter': {'type': 'box'}}}
+    scene = mi.load_dict(d)
+    img = np.array(mi.render(scene, integrator=splat_integrator(), spp=16, seed=1))
+    ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 3}),
+                             spp=1024, seed=2))
+    assert img.mean() == pytest.approx(ref.mean(), rel=0.02)
+    blur = lambda a: a.reshape(4, 8, 5, 8, 3).mean((1, 3))  # noqa: E731
+    assert np.abs(blur(img) - blur(ref)).max() < 0.06 * blur(ref).max()
+
+
+def test_render_that_cannot_fit_fails_before_it_starts():
+    """A film too large for the machine's memory is refused at once, with
+    the memory it would need (LLVM backend)."""
+    if not mi.variant().startswith('llvm'):
+        pytest.skip('the memory check reads the host memory (LLVM backend)')
+    scene = mi.load_dict({'type': 'scene', 'sky': {'type': 'constant'},
+                          'sensor': {'type': 'perspective', 'film': {
+                              'type': 'hdrfilm', 'width': 200_000, 'height': 200_000}}})
+    with pytest.raises(Exception) as e:
+        mi.render(scene, integrator=splat_integrator(), spp=1)
+    chain, err = [], e.value
+    while err is not None:
+        chain.append(str(err))
+        err = err.__cause__
+    assert any('GiB, more than this machine has' in m for m in chain), chain

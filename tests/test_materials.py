@@ -1,0 +1,133 @@
+"""One small scene per Mitsuba BSDF plugin that loads in RGB, against
+`path` at the same depth: a sphere of that BSDF on a diffuse floor before a
+coloured wall, under a uniform sky (through the cache) and a point light
+(exact).  The sphere's pixels must match `path` in the mean within 3%; a
+BSDF the cache cannot serve says so in ``stats['harmonics']['materials']``.
+
+Measured (llvm_ad_rgb, 48^2, 32 spp against 1024-spp `path`, max_depth 6,
+the sphere's mean): every BSDF within 0.9% except bumpmap (-1.1%) and
+normalmap (-2.2%); `path` varies by 0.1% from seed to seed.  The same
+scenes before (the diffuse part from ``eval_diffuse_reflectance``,
+transmission given direct light only): dielectric -90%, thindielectric
+-84%, roughdielectric -79%, roughconductor +108% (+176% anisotropic),
+principled +83% (+104% metallic), blendbsdf +70%, mask +45%, roughplastic
++13%, plastic +6%.
+"""
+
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from conftest import splat_integrator
+
+T = mi.ScalarTransform4f
+RES = 48
+
+
+def rgb(v):
+    return {'type': 'rgb', 'value': v}
+
+
+def _bitmap(kind):
+    y, x = np.mgrid[0:64, 0:64] / 64.0
+    if kind == 'height':
+        return mi.Bitmap(np.ascontiguousarray((0.5 + 0.5 * np.sin(12 * x) * np.sin(12 * y))
+                                              [..., None].astype(np.float32)))
+    n = np.stack([0.3 * np.sin(10 * x), 0.3 * np.cos(10 * y), np.ones_like(x)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return mi.Bitmap(np.ascontiguousarray((0.5 * n + 0.5).astype(np.float32)))
+
+
+BSDFS = {
+    'diffuse': lambda: {'type': 'diffuse', 'reflectance': rgb(0.6)},
+    'plastic': lambda: {'type': 'plastic', 'diffuse_reflectance': rgb(0.5)},
+    'roughplastic': lambda: {'type': 'roughplastic', 'diffuse_reflectance': rgb(0.5),
+                             'alpha': 0.2},
+    'conductor': lambda: {'type': 'conductor'},
+    'roughconductor': lambda: {'type': 'roughconductor', 'alpha': 0.2},
+    'roughconductor_anisotropic': lambda: {'type': 'roughconductor', 'alpha_u': 0.05,
+                                           'alpha_v': 0.3},
+    'dielectric': lambda: {'type': 'dielectric'},
+    'thindielectric': lambda: {'type': 'thindielectric'},
+    'roughdielectric': lambda: {'type': 'roughdielectric', 'alpha': 0.2},
+    'principled': lambda: {'type': 'principled', 'base_color': rgb(0.5), 'roughness': 0.4},
+    'principled_metallic': lambda: {'type': 'principled', 'base_color': rgb(0.6),
+                                    'metallic': 1.0, 'roughness': 0.3},
+    'principledthin': lambda: {'type': 'principledthin', 'base_color': rgb(0.5)},
+    'blendbsdf': lambda: {'type': 'blendbsdf', 'weight': 0.5, 'a': {'type': 'diffuse'},
+                          'b': {'type': 'roughconductor', 'alpha': 0.3}},
+    'twosided': lambda: {'type': 'twosided', 'b': {'type': 'diffuse', 'reflectance': rgb(0.4)}},
+    'mask': lambda: {'type': 'mask', 'opacity': 0.5, 'b': {'type': 'diffuse'}},
+    'bumpmap': lambda: {'type': 'bumpmap', 'scale': 0.3,
+                        'arbitrary': {'type': 'bitmap', 'bitmap': _bitmap('height'), 'raw': True},
+                        'bsdf': {'type': 'diffuse'}},
+    'normalmap': lambda: {'type': 'normalmap',
+                          'normalmap': {'type': 'bitmap', 'bitmap': _bitmap('normal'), 'raw': True},
+                          'bsdf': {'type': 'roughplastic'}},
+    'pplastic': lambda: {'type': 'pplastic'},
+}
+
+
+def sphere_scene(bsdf):
+    return mi.load_dict({
+        'type': 'scene',
+        'floor': {'type': 'rectangle',
+                  'to_world': T().translate([0, -1, 0]).rotate([1, 0, 0], -90).scale(4),
+                  'bsdf': {'type': 'diffuse', 'reflectance': rgb(0.5)}},
+        'wall': {'type': 'rectangle', 'to_world': T().translate([0, 1, -2]).scale([4, 2, 1]),
+                 'bsdf': {'type': 'diffuse', 'reflectance': rgb([0.7, 0.3, 0.2])}},
+        'sphere': {'type': 'sphere', 'center': [0.0, -0.2, 0.0], 'radius': 0.8, 'bsdf': bsdf},
+        'sky': {'type': 'constant', 'radiance': rgb(1.0)},
+        'sun': {'type': 'point', 'position': [2.0, 3.0, 2.0], 'intensity': rgb(8.0)},
+        'sensor': {'type': 'perspective', 'fov': 50,
+                   'to_world': T().look_at(origin=[0, 0.6, 4.0], target=[0, -0.3, 0],
+                                           up=[0, 1, 0]),
+                   'film': {'type': 'hdrfilm', 'width': RES, 'height': RES,
+                            'rfilter': {'type': 'box'}}}})
+
+
+def sphere_pixels(scene):
+    sensor = scene.sensors()[0]
+    idx = mi.UInt32(np.arange(RES * RES))
+    uv = mi.Point2f((mi.Float(idx % RES) + 0.5) / RES, (mi.Float(idx // RES) + 0.5) / RES)
+    ray, _ = sensor.sample_ray(0.0, 0.0, uv, mi.Point2f(0.5))
+    sphere = [s for s in scene.shapes() if s.id() == 'sphere'][0]
+    return np.array(scene.ray_intersect(ray).shape == mi.ShapePtr(sphere)).reshape(RES, RES)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', list(BSDFS))
+def test_bsdf_matches_path(name):
+    try:
+        scene = sphere_scene(BSDFS[name]())
+    except RuntimeError as e:       # a plugin this build of Mitsuba lacks in RGB
+        pytest.skip(f'{name} does not load: {str(e).splitlines()[0][:80]}')
+    mask = sphere_pixels(scene)
+    integ = splat_integrator(max_depth=6, accuracy=0.1, trace_samples=2)
+    img = np.array(mi.render(scene, integrator=integ, spp=32, seed=1))
+    ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 6}),
+                             spp=1024, seed=2))
+    assert np.all(np.isfinite(img)) and img.min() >= 0
+    assert img[mask].mean() == pytest.approx(ref[mask].mean(), rel=0.03), name
+    for m in integ.stats['harmonics']['materials']:
+        assert m['mode'] in ('cached', 'traced') and (m['mode'] == 'cached' or m['reason'])
+
+
+def test_materials_name_what_is_traced_and_why():
+    """Transmission, mask-ignoring BSDFs and delta lobes are traced, each
+    with its reason; a rough conductor's diffuse part is zero."""
+    from mi_splat import gbuffer
+    from mi_splat.gbuffer import SampleGrid
+    scene = sphere_scene({'type': 'principled', 'base_color': rgb(0.5)})
+    integ = splat_integrator()
+    (m,) = integ.bind(scene).materials.summary()
+    assert m['mode'] == 'traced' and 'ignores the lobe mask' in m['reason']
+    (m,) = integ.bind(sphere_scene({'type': 'dielectric'})).materials.summary()
+    assert m['mode'] == 'traced' and 'transmission' in m['reason']
+    metal = sphere_scene({'type': 'roughconductor', 'alpha': 0.2})
+    sensor = metal.sensors()[0]
+    grid = SampleGrid.centres(sensor.film())
+    gb = gbuffer.build(metal, sensor, None, grid, centered=True,
+                       materials=integ.bind(metal).materials)
+    on_sphere = sphere_pixels(metal).ravel()
+    assert np.abs(np.array(gb.rho).T[on_sphere]).max() == 0
