@@ -120,13 +120,7 @@ def test_unsupported_sensor_says_why():
     d['sensor'] = {'type': 'batch', 'a': {'type': 'perspective'}, 'b': {'type': 'perspective'},
                    'film': {'type': 'hdrfilm', 'width': 32, 'height': 16}}
     scene = mi.load_dict(d)
-    with pytest.raises(Exception) as e:
-        mi.render(scene, integrator=splat_integrator(), spp=1)
-    chain, err = [], e.value
-    while err is not None:
-        chain.append(str(err))
-        err = err.__cause__
-    assert any('BatchSensor cannot be splatted' in m for m in chain), chain
+    assert_render_fails(scene, 'BatchSensor cannot be splatted')
 
 
 def test_orthographic_sensor_matches_path():
@@ -154,10 +148,16 @@ def test_render_that_cannot_fit_fails_before_it_starts():
     scene = mi.load_dict({'type': 'scene', 'sky': {'type': 'constant'},
                           'sensor': {'type': 'perspective', 'film': {
                               'type': 'hdrfilm', 'width': 200_000, 'height': 200_000}}})
+    assert_render_fails(scene, 'GiB, more than this machine has')
+
+
+def assert_render_fails(scene, message):
+    """mi.render raises, and some error of the chain (Mitsuba wraps the
+    plugin's) says ``message``."""
     with pytest.raises(Exception) as e:
         mi.render(scene, integrator=splat_integrator(), spp=1)
     chain, err = [], e.value
     while err is not None:
         chain.append(str(err))
         err = err.__cause__
-    assert any('GiB, more than this machine has' in m for m in chain), chain
+    assert any(message in m for m in chain), chain
