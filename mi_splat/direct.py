@@ -150,11 +150,15 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
 
 
 def hit_direct(scene: mi.Scene, routing: LightRouting, sampler: mi.Sampler, si,
-               active) -> mi.Spectrum:
+               active, emitters: EmitterSet | None = None) -> mi.Spectrum:
     """Next-event estimate at a record's hemisphere hit: the light reflected
     there from every delta light (exact) and one sample of the other
     emitters (the last vertex of the path: nothing is cached beyond it).
-    Emission *at* ``si`` itself is not included."""
+    Emission *at* ``si`` itself is not included.  ``emitters``: the sampled
+    set (default ``routing.at_hits``, every emitter not exact; where the
+    cache serves the hit, ``routing.sampled``: the cached emitters' light is
+    the records')."""
+    emitters = routing.at_hits if emitters is None else emitters
     bsdf = si.bsdf()
     ctx = mi.BSDFContext()
     result = exact_lights(scene, routing.exact, si, bsdf, ctx, active)
@@ -166,11 +170,11 @@ def hit_direct(scene: mi.Scene, routing: LightRouting, sampler: mi.Sampler, si,
     # sample alone finds nothing through a delta lobe, and light that
     # reaches the hit through a mirror is still its direct light
     other = active & ((bsdf.flags() & OTHER_LOBES) != 0)
-    result += sampled_lights(scene, routing.at_hits, si, bsdf, ctx, 1, 0, lambda j: u, None,
+    result += sampled_lights(scene, emitters, si, bsdf, ctx, 1, 0, lambda j: u, None,
                              active & ~other)
     if routing.other_lobes:
         ub = (sampler.next_1d(other), sampler.next_2d(other))
-        result += sampled_lights(scene, routing.at_hits, si, bsdf, ctx, 1, 1, lambda j: u,
+        result += sampled_lights(scene, emitters, si, bsdf, ctx, 1, 1, lambda j: u,
                                  lambda j: ub, other)
     return result
 

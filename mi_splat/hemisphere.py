@@ -20,7 +20,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .direct import hit_rays
-from .transport import incident_radiance_and_distance
+from .transport import cached_incident
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,8 @@ def cell_direction(j, k, u, M, N):
     return sin_t, cos_t, sin_p, cos_p
 
 
-def trace(scene, routing, points, settings, seed, jitter, path_integrator, uniform=False):
+def trace(scene, routing, points, settings, seed, jitter, path_integrator, uniform=False,
+          lookup=None):
     """Cast the stratified hemisphere rays of a chunk of records.
 
     Sample (record, j, k) lives at lane ``record * S + j * N + k``; ``jitter``
@@ -126,8 +127,10 @@ def trace(scene, routing, points, settings, seed, jitter, path_integrator, unifo
         sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
     d = frame.to_world(mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t))
 
-    L, r, hit = incident_radiance_and_distance(scene, routing, sampler, it.spawn_ray(d),
-                                   settings.extra_bounces, path_integrator)
+    # (with a ``lookup``, the cache serves the hits' light beyond one bounce:
+    # multibounce='cache')
+    L, r, hit = cached_incident(scene, routing, sampler, it.spawn_ray(d),
+                                settings.extra_bounces, path_integrator, lookup)
     L = mi.Color3f(L)
     dr.eval(L, r)
     hits = int(dr.count(dr.isfinite(r))[0])   # (r is evaluated; hit is not)

@@ -132,7 +132,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             names = ('rgb',) + self.settings.aov_layers
             _check_memory(sensor, spp, self.settings.band_samples, names, alpha)
             film.prepare(self.aov_names())
-            image = self._render_image(scene, sensor, seed, spp, names, alpha)
+            image = self._render_views(scene, sensor, seed, spp, names, alpha)
             return _to_film(film, image, 4 if alpha else 3)
 
     def render_layers(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
@@ -154,7 +154,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         names = tuple(names)
         _check_memory(sensor, spp, self.settings.band_samples, names, False)
         with dr.suspend_grad():
-            image = self._render_image(scene, sensor, seed, spp, names, False,
+            image = self._render_views(scene, sensor, seed, spp, names, False,
                                        max_new_records)
         return develop.split_layers(image, names)
 
@@ -170,6 +170,21 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         is the fraction of samples records cover."""
         return self.render_layers(scene, sensor, seed, spp, names=('rgb', 'indirect'),
                                   max_new_records=max_new_records)
+
+    def _render_views(self, scene, sensor, seed, spp, names, alpha, budget=None):
+        """:meth:`_render_image` of the sensor, or, for a batch sensor, of
+        each of its views (side by side in its film, sharing the caches:
+        placement in each view costs what a single view's does)."""
+        views = _views(sensor)
+        if len(views) == 1:
+            return self._render_image(scene, sensor, seed, spp, names, alpha, budget)
+        parts, stats = [], []
+        for i, view in enumerate(views):
+            parts.append(np.array(self._render_image(scene, view, seed + 7919 * i, spp, names,
+                                                     alpha, budget)))
+            stats.append(self.stats)
+        self.stats = {**_join_stats(stats), 'views': len(views)}
+        return mi.TensorXf(np.concatenate(parts, axis=1))
 
     def _render_image(self, scene, sensor, seed, spp, names, alpha, budget=None):
         """Algorithm 2 (:func:`mi_splat.pipeline.render_samples`) over the
@@ -384,7 +399,41 @@ def _join_stats(parts: list) -> dict:
     return out
 
 
-SENSORS = ('PerspectiveCamera', 'ThinLensCamera', 'OrthographicCamera')
+SENSORS = ('PerspectiveCamera', 'ThinLensCamera', 'OrthographicCamera', 'BatchSensor')
+
+
+def _views(sensor) -> list:
+    """The sensors whose films make up ``sensor``'s: itself, or the views of
+    a batch sensor of perspective cameras, rebuilt from its parameters
+    (Mitsuba does not give its sub-sensors to Python), each with a film of
+    its part of the batch film and the batch's filter and sampler."""
+    if sensor.class_name() != 'BatchSensor':
+        return [sensor]
+    params = mi.traverse(sensor)
+    keys = list(params.keys())
+    prefixes = [k[:-len('.to_world')] for k in keys
+                if k.endswith('.to_world') and k.count('.') == 1]
+    width = [int(v) for v in sensor.film().size()]
+    sizes = [[int(v) for v in params[f'{p}.film.size']] for p in prefixes]
+    if not prefixes or any(f'{p}.x_fov' not in params for p in prefixes) \
+            or sum(w for w, _ in sizes) != width[0]:
+        raise NotImplementedError(
+            'radiance_cache_splat: this batch sensor\'s views cannot be rebuilt (only batches '
+            'of distinct perspective cameras can): render each view with its own sensor')
+    views = []
+    for p, (w, h) in zip(prefixes, sizes):
+        matrix = np.array(params[f'{p}.to_world'].matrix)
+        views.append(mi.load_dict({
+            'type': 'perspective', 'fov_axis': 'x', 'fov': float(params[f'{p}.x_fov'][0]),
+            'near_clip': float(params[f'{p}.near_clip']),
+            'far_clip': float(params[f'{p}.far_clip']),
+            'principal_point_offset_x': float(params[f'{p}.principal_point_offset_x'][0]),
+            'principal_point_offset_y': float(params[f'{p}.principal_point_offset_y'][0]),
+            'to_world': mi.ScalarTransform4f(matrix[..., 0] if matrix.ndim == 3 else matrix),
+            'film': {'type': 'hdrfilm', 'width': w, 'height': h,
+                     'rfilter': sensor.film().rfilter()},
+            'sampler': sensor.sampler().clone()}))
+    return views
 
 
 def _sensor(scene, sensor):
@@ -396,7 +445,5 @@ def _sensor(scene, sensor):
     if sensor.class_name() not in SENSORS:
         raise NotImplementedError(
             f'radiance_cache_splat: a {sensor.class_name()} cannot be splatted onto (records '
-            f'are projected into the image): use one of {", ".join(SENSORS)}'
-            + (' (a batch sensor: render each of its views with its own sensor)'
-               if sensor.class_name() == 'BatchSensor' else ''))
+            f'are projected into the image): use one of {", ".join(SENSORS)}')
     return sensor

@@ -40,7 +40,7 @@ def _outer(color: mi.Color3f, v: mi.Vector3f) -> mi.Matrix3f:
 
 def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
                     accuracy: float, seed: int, path_integrator=None,
-                    routing: LightRouting | None = None):
+                    routing: LightRouting | None = None, lookup=None):
     """Compute one irradiance record per entry of ``points``.
 
     Returns ``(RecordSet, rays)`` where ``rays`` counts the rays cast
@@ -52,15 +52,16 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
     """
     routing = routing or LightRouting(scene)
     return chunked(points, settings, RecordSet, lambda sub, c: _compute_chunk(
-        scene, routing, sub, settings, accuracy, seed * 7919 + c, path_integrator))
+        scene, routing, sub, settings, accuracy, seed * 7919 + c, path_integrator, lookup))
 
 
-def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator):
+def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator,
+                   lookup=None):
     M, N = settings.strat.M, settings.strat.N
     S = M * N
     seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
     L, r, rays = trace(scene, routing, points, settings, seed,
-                       lambda lane, cell: jitter(lane, seed_u), path_integrator)
+                       lambda lane, cell: jitter(lane, seed_u), path_integrator, lookup=lookup)
 
     sums = _reduce_columns(points, L, r, M, N, seed_u)
     dr.eval(*sums)

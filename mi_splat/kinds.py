@@ -58,8 +58,10 @@ class RecordKind:
         raise NotImplementedError
 
     def compute(self, scene: mi.Scene, points: RecordPoints, seed: int,
-                settings: RecordSettings | None = None):
-        """``(records, rays)``: one record per entry of ``points``."""
+                settings: RecordSettings | None = None, lookup=None):
+        """``(records, rays)``: one record per entry of ``points``;
+        ``lookup`` (records, grid, weighting) lets the cache serve the light
+        of the records' hits beyond one bounce (``multibounce='cache'``)."""
         raise NotImplementedError
 
     def splat(self, records, target: SplatTarget, buffer: SplatBuffer) -> dict:
@@ -82,10 +84,10 @@ class IrradianceKind(RecordKind):
     def serves(self, gb):
         return gb.valid
 
-    def compute(self, scene, points, seed, settings=None):
+    def compute(self, scene, points, seed, settings=None, lookup=None):
         records, rays = irradiance_records.compute_records(
             scene, points, settings or self.settings, self.accuracy, seed=seed,
-            path_integrator=self.path, routing=self.routing)
+            path_integrator=self.path, routing=self.routing, lookup=lookup)
         if not self.gradients:
             records.grad_r = dr.zeros(mi.Matrix3f, len(records))
             records.grad_t = dr.zeros(mi.Matrix3f, len(records))
@@ -112,10 +114,10 @@ class RadianceKind(RecordKind):
     def serves(self, gb):
         return gb.mat != NONE
 
-    def compute(self, scene, points, seed, settings=None):
+    def compute(self, scene, points, seed, settings=None, lookup=None):
         records, rays = radiance_records.compute_radiance_records(
             scene, points, settings or self.settings, self.materials.order, self.accuracy,
-            seed=seed, path_integrator=self.path, routing=self.routing)
+            seed=seed, path_integrator=self.path, routing=self.routing, lookup=lookup)
         if not self.gradients:
             records.grad_s = dr.zeros(mi.Float, dr.width(records.grad_s))
             records.grad_t = dr.zeros(mi.Float, dr.width(records.grad_t))

@@ -32,7 +32,8 @@ from .hemisphere import RecordSettings
 from .lights import LightRouting
 from .splat import SplatBuffer, SplatTarget
 from .strata import PixelStrata
-from .transport import incident_radiance
+from .gather import RecordGrid
+from .transport import chain_radiance
 
 
 class RenderStats(TypedDict):
@@ -100,7 +101,8 @@ class KindRun:
     """One kind of record during one render: its splat buffer, the samples it
     serves and the records it may still add; what placement works with."""
 
-    def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, max_records: int):
+    def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, max_records: int,
+                 source=None):
         self.kind, self.scene, self.target, self.timer = kind, scene, target, timer
         self.seed = int(seed)
         self.cached = len(kind.cache)
@@ -108,6 +110,14 @@ class KindRun:
         self.valid = kind.serves(target.gb)
         self.max_new = max(0, max_records - self.cached)
         self.work = {}
+        self.made = []          # this render's records so far
+        self.source = source    # the irradiance run whose records serve hits (multibounce)
+
+    def lookup(self):
+        """(records, RecordGrid, Weighting) of the irradiance records so far
+        (the cache's and this render's), for ``multibounce='cache'``."""
+        records = self.kind.cache.RECORDS.concat([self.kind.cache.records] + self.made)
+        return records, RecordGrid.build(records, self.kind.accuracy), self.kind.weighting
 
     def splat(self, records):
         with self.timer(self.kind.stages[1]):
@@ -123,8 +133,11 @@ class KindRun:
         is reproducible and its passes are independent."""
         with self.timer(self.kind.stages[0]):
             key = (self.seed, self.cached, pass_index) + self.kind.seed_tag
-            records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF)
+            lookup = self.source.lookup() if self.source is not None else None
+            records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF,
+                                              lookup=lookup)
         self.splat(records)
+        self.made.append(records)
         return records, rays
 
     def concat(self, parts):
@@ -151,6 +164,9 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
                            strata=strata(grid, seed, 1))
         target = SplatTarget.of(gb, sensor, grid)
     runs = [KindRun(k, scene, target, timer, seed, settings.max_records) for k in kinds]
+    if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
+        for run in runs:
+            run.source = runs[0]
     for run in runs:                                                  # Step 2
         run.splat(run.kind.cache.records)
     placed = _place(settings, gb, grid, runs, timer, budget) if runs else []  # Steps 3, 4
@@ -160,7 +176,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     with timer('direct'):
         Ld, direct_rays = _direct(ctx, settings, sensor, grid, seed)
     with timer('traced'):
-        Lt, traced_rays = _traced(ctx, settings, sampler, gb, glossy)
+        Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, glossy)
     with timer('compose'):
         layers = _compose(gb, grid, runs, Ld, Lt)                     # Eq. (1), combine
         layers['direct_rays'] = direct_rays
@@ -246,7 +262,7 @@ def _direct(ctx, settings, sensor, grid, seed):
     return mi.Color3f(0.0), (L, pos)
 
 
-def _traced(ctx, settings, sampler, gb: GBuffer, glossy: bool):
+def _traced(ctx, settings, kinds, sampler, gb: GBuffer, glossy: bool):
     """Glossy and specular reflection of indirect light at samples whose
     lobe is too sharp for the cache (``gb.traced``), by BSDF sampling."""
     if not (glossy and ctx.materials.traced):
@@ -255,9 +271,16 @@ def _traced(ctx, settings, sampler, gb: GBuffer, glossy: bool):
     if count == 0:
         return mi.Color3f(0.0), 0
 
+    lookup = None
+    irradiance = [k for k in kinds if k.name == 'irradiance']
+    if settings.chain_gather and irradiance and len(irradiance[0].cache):
+        kind = irradiance[0]
+        lookup = (kind.cache.records, RecordGrid.build(kind.cache.records, kind.accuracy),
+                  kind.weighting)
+
     def incident(s, ray, active):
-        return incident_radiance(ctx.scene, ctx.routing, s, ray,
-                                 ctx.record_settings.extra_bounces, ctx.path, active)
+        return chain_radiance(ctx.scene, ctx.routing, s, ray,
+                              ctx.record_settings.extra_bounces, ctx.path, lookup, active)
     # every lobe but the diffuse reflection records serve; every lobe of a
     # BSDF traced whole
     Lt = direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.traced & ~gb.whole,

@@ -16,16 +16,18 @@ from .records import RadianceRecordSet
 
 def compute_radiance_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
                              order: int, accuracy: float, seed: int, path_integrator=None,
-                             routing: LightRouting | None = None):
+                             routing: LightRouting | None = None, lookup=None):
     """Compute one radiance record (HSH order ``order``) per entry of
     ``points``; ``accuracy`` is the radiance accuracy (for the radius clamp).
     Returns ``(RadianceRecordSet, rays)``."""
     routing = routing or LightRouting(scene)
     return chunked(points, settings, RadianceRecordSet, lambda sub, c: _radiance_chunk(
-        scene, routing, sub, settings, order, accuracy, seed * 7919 + c, path_integrator))
+        scene, routing, sub, settings, order, accuracy, seed * 7919 + c, path_integrator,
+        lookup))
 
 
-def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, path_integrator):
+def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, path_integrator,
+                   lookup=None):
     """Radiance records of a chunk (Krivanek et al. 2005).
 
     The M x N cells have equal solid angle (uniform, not cosine-distributed
@@ -59,7 +61,7 @@ def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, pat
     L, r, rays = trace(scene, routing, points, settings, seed,
                        lambda lane, cell: mi.Point2f(dr.gather(mi.Float, ux, cell),
                                                      dr.gather(mi.Float, uy, cell)),
-                       path_integrator, uniform=True)
+                       path_integrator, uniform=True, lookup=lookup)
     Ln = np.array(L).T.reshape(K, M, N, 3).astype(np.float64)
     rn = np.array(r).reshape(K, M, N).astype(np.float64)
 

@@ -189,6 +189,19 @@ PARAMETERS = (
         "BSDF samples per pixel sample for glossy lobes too sharp for the cache, and for "
         "specular (delta) reflection: their indirect light is traced rather than "
         "interpolated.")),
+    Param('multibounce', str, 'path', choices=('path', 'cache'), doc=(
+        "With ``max_depth`` > 3, how records get the light of their hemisphere rays' hits "
+        "beyond one bounce: ``'path'``, Mitsuba's ``path`` from each hit; ``'cache'``, "
+        "as classic irradiance caches do for several bounces, from the records placed "
+        "so far by a gather where they cover the hit (``path`` elsewhere, and for the "
+        "hits' other lobes). (A hit gets up to one bounce more than ``max_depth``.)")),
+    Param('chain_gather', bool, True, doc=(
+        "With ``max_depth`` > 3: where a traced lobe (a mirror, glass) leads the camera "
+        "path to a surface the irradiance records cover, take its diffuse light beyond "
+        "one bounce from the records by a gather (a spatial lookup, Eqs. 1 and 8) "
+        "instead of tracing ``path`` on; its other lobes are still traced. (The records "
+        "hold the bounces of a first camera hit: the chain's vertex gets up to one "
+        "bounce more than ``max_depth``.)")),
     Param('band_samples', int, 1 << 22, lo=1 << 12, hi=1 << 31, doc=(
         "Most image samples rendered at once: a film with more is rendered in "
         "horizontal bands of whole rows that share the record caches (a band's records "

@@ -5,8 +5,8 @@ coloured wall, under a uniform sky (through the cache) and a point light
 BSDF the cache cannot serve says so in ``stats['harmonics']['materials']``.
 
 Measured (llvm_ad_rgb, 48^2, 32 spp against 1024-spp `path`, max_depth 6,
-the sphere's mean): every BSDF within 0.9% except bumpmap (-1.1%) and
-normalmap (-2.2%); `path` varies by 0.1% from seed to seed.  The same
+the sphere's mean, chain gather on): every BSDF within 1.1% except normalmap
+(-1.8%); `path` varies by 0.1% from seed to seed.  The same
 scenes before (the diffuse part from ``eval_diffuse_reflectance``,
 transmission given direct light only): dielectric -90%, thindielectric
 -84%, roughdielectric -79%, roughconductor +108% (+176% anisotropic),
