@@ -167,6 +167,29 @@ def project(sensor: mi.Sensor, p: mi.Point3f):
     return ds.uv, in_front
 
 
+def _circle_of_confusion(sensor: mi.Sensor, depth: list, plane: float):
+    """For a thin lens, the radius in pixels of the largest circle of
+    confusion over the camera-space ``depth`` values (clamped in front of
+    the ``plane``): a point at depth z is imaged as a disc of radius
+    A |z - F| / z in the focus plane (aperture radius A, focus distance F),
+    F 2 tan(fov_x / 2) / width wide per pixel there.  None for other sensors."""
+    if sensor.class_name() != 'ThinLensCamera':
+        return None
+    params = mi.traverse(sensor)
+    A = float(params['aperture_radius'][0] if dr.depth_v(params['aperture_radius'])
+              else params['aperture_radius'])
+    F = float(params['focus_distance'][0] if dr.depth_v(params['focus_distance'])
+              else params['focus_distance'])
+    fov = float(params['x_fov'][0])
+    width = float(sensor.film().size()[0])
+    per_pixel = 2.0 * F * np.tan(np.radians(fov) / 2.0) / width
+    radius = mi.Float(0.0)
+    for z in depth:
+        z = dr.maximum(z, plane)
+        radius = dr.maximum(radius, A * dr.abs(z - F) / z / per_pixel)
+    return mi.Vector2f(radius + 1.0, radius + 1.0)
+
+
 def _parallel_projection(sensor: mi.Sensor):
     """The film position (pixels, relative to the crop window) of a
     camera-space point for a parallel projection, from the origins of three
@@ -197,8 +220,10 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
     (``Sensor.sample_direction``): its front corners, and the points where
     its edges cross the near plane.  Their hull is a conservative box; a
     cube wholly behind the camera gives none (a walkthrough leaves many
-    records behind it).  Sensors with an aperture get the whole grid: a
-    point's image is not a single position there.
+    records behind it).  A thin lens images a point as a disc (its circle
+    of confusion) around the pinhole projection: the box is widened by the
+    largest disc over the cube's depths.  Other sensors with an aperture get
+    the whole grid.
     """
     r = accuracy * records.R
     gw, gh = grid.width, grid.height
@@ -232,7 +257,10 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
             crosses = (depth[c] > plane) != (depth[d] > plane)
             t = (plane - depth[c]) / dr.select(crosses, depth[d] - depth[c], 1.0)
             include(dr.lerp(corners[c], corners[d], t), crosses)
-    whole = mi.Bool(sensor.needs_aperture_sample())
+    blur = _circle_of_confusion(sensor, depth, plane)
+    if blur is not None:                     # a thin lens: the pinhole box, widened
+        lo, hi = lo - blur, hi + blur
+    whole = mi.Bool(sensor.needs_aperture_sample() and blur is None)
     x0 = dr.select(whole, 0, dr.clip(mi.Int32(dr.floor(dr.maximum(lo.x, -2.0))) - 1, 0, gw - 1))
     y0 = dr.select(whole, 0, dr.clip(mi.Int32(dr.floor(dr.maximum(lo.y, -2.0))) - 1, 0, gh - 1))
     x1 = dr.select(whole, gw - 1, dr.clip(mi.Int32(dr.floor(dr.minimum(hi.x, gw + 2.0))) + 1,
