@@ -28,7 +28,9 @@ import mitsuba as mi
 
 from . import direct, gbuffer, hsh, placement
 from .gbuffer import GBuffer, SampleGrid
-from .hemisphere import RecordSettings
+from .brdf import NOT_DIFFUSE
+from .gather import gather
+from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
 from .splat import SplatBuffer, SplatTarget
 from .strata import PixelStrata
@@ -176,7 +178,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     with timer('direct'):
         Ld, direct_rays = _direct(ctx, settings, sensor, grid, seed)
     with timer('traced'):
-        Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, glossy)
+        Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, grid, glossy)
     with timer('compose'):
         layers = _compose(gb, grid, runs, Ld, Lt)                     # Eq. (1), combine
         layers['direct_rays'] = direct_rays
@@ -262,7 +264,7 @@ def _direct(ctx, settings, sensor, grid, seed):
     return mi.Color3f(0.0), (L, pos)
 
 
-def _traced(ctx, settings, kinds, sampler, gb: GBuffer, glossy: bool):
+def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
     """Glossy and specular reflection of indirect light at samples whose
     lobe is too sharp for the cache (``gb.traced``), by BSDF sampling."""
     if not (glossy and ctx.materials.traced):
@@ -271,12 +273,15 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, glossy: bool):
     if count == 0:
         return mi.Color3f(0.0), 0
 
-    lookup = None
+    lookup, chain_rays = None, 0
     irradiance = [k for k in kinds if k.name == 'irradiance']
-    if settings.chain_gather and irradiance and len(irradiance[0].cache):
+    if settings.chain_gather and irradiance and ctx.record_settings.extra_bounces:
         kind = irradiance[0]
-        lookup = (kind.cache.records, RecordGrid.build(kind.cache.records, kind.accuracy),
-                  kind.weighting)
+        if settings.chain_records:
+            chain_rays = _chain_records(ctx, settings, kind, sampler, gb, grid)
+        if len(kind.cache):
+            lookup = (kind.cache.records, RecordGrid.build(kind.cache.records, kind.accuracy),
+                      kind.weighting)
 
     def incident(s, ray, active):
         return chain_radiance(ctx.scene, ctx.routing, s, ray,
@@ -289,7 +294,59 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, glossy: bool):
         Lt += direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.whole,
                                   settings.trace_samples, incident, mi.BSDFFlags.All)
     dr.eval(Lt)
-    return mi.Color3f(Lt), count * settings.trace_samples * 2
+    return mi.Color3f(Lt), count * settings.trace_samples * 2 + chain_rays
+
+
+def _chain_records(ctx, settings, kind, sampler, gb, grid) -> int:
+    """Records where traced lobes lead: one BSDF sample of each traced
+    sample's lobes finds the surface it reaches; where that surface receives
+    irradiance records and no record reaches it (a gather finds none), new
+    records are placed in passes as for the image (the samples picked at
+    least c pixels apart by the pixels they come from, c shrinking), so that
+    the gathers of :func:`_traced` find records there.  Returns the rays."""
+    from .gbuffer import diffuse_reflectance, receives_records
+    scene = ctx.scene
+    active = gb.traced
+    ray = mi.Ray3f(gb.o, gb.d)
+    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
+    active &= si.is_valid()
+    lobes = mi.BSDFContext(mi.TransportMode.Radiance, NOT_DIFFUSE)
+    bs, weight = si.bsdf().sample(lobes, si, sampler.next_1d(active), sampler.next_2d(active),
+                                  active)
+    active &= (bs.pdf > 0) & dr.any(weight != 0)
+    ray2 = si.spawn_ray(si.to_world(bs.wo))
+    x = scene.ray_intersect(ray2, active)
+    bsdf = x.bsdf()
+    rho = dr.select(active & x.is_valid(), diffuse_reflectance(x, bsdf, active), 0.0)
+    served = active & receives_records(x, bsdf, rho)
+    front = mi.Frame3f.cos_theta(x.wi) > 0
+    n = mi.Vector3f(dr.select(front, x.sh_frame.n, -x.sh_frame.n))
+    ng = mi.Vector3f(dr.select(dr.dot(x.n, ray2.d) < 0, x.n, -x.n))
+    # one pixel at the chain's length (a planar mirror's image of it)
+    t1 = dr.maximum(si.t, 1e-6)
+    footprint = mi.Float(gb.footprint * (t1 + dr.select(served, x.t, 0.0)) / t1)
+    p = mi.Point3f(x.p)
+    dr.eval(p, n, ng, footprint, served)
+    rays = 2 * int(dr.count(gb.traced)[0])
+    cell = float(settings.max_radius)
+    for pass_index in range(settings.max_passes):
+        records = kind.cache.records
+        _, w = gather(records, RecordGrid.build(records, kind.accuracy) if records is not None
+                      else None, kind.weighting, p, n, served)
+        candidates = dr.compress(served & (w < kind.weighting.coverage))
+        allowed = settings.max_records - len(kind.cache)
+        if dr.width(candidates) == 0 or allowed <= 0:
+            break
+        chosen = placement.pick(candidates, grid, max(1, int(cell)), pass_index)
+        if dr.width(chosen) > allowed:
+            chosen = placement.subset(chosen, allowed, pass_index)
+        at = RecordPoints(*[dr.gather(type(v), v, chosen) for v in (p, n, ng, footprint)])
+        key = (-2, len(kind.cache), pass_index)
+        new, r = kind.compute(scene, at, hash(key) & 0x7FFFFFFF)
+        kind.cache.append(new, kind.accuracy)
+        rays += r
+        cell = max(1.0, cell * placement.SHRINK)
+    return rays
 
 
 def _compose(gb, grid, runs, Ld, Lt) -> dict:

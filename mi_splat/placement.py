@@ -91,9 +91,9 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
                 if st.left == 0 or passes >= max_passes or allowed <= 0:
                     st.done = True
                     continue
-                chosen = _pick(candidates, grid, max(1, int(cell)), passes)
+                chosen = pick(candidates, grid, max(1, int(cell)), passes)
                 if dr.width(chosen) > allowed:
-                    chosen = _subset(chosen, allowed, passes)
+                    chosen = subset(chosen, allowed, passes)
                 spent += dr.width(chosen)
                 work.append((kind, st, chosen))
         if not work:
@@ -109,7 +109,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             for kind, st in zip(kinds, state)]
 
 
-def _subset(chosen, n: int, pass_index: int):
+def subset(chosen, n: int, pass_index: int):
     """``n`` of the ``chosen`` samples, pseudo-randomly (by a hash priority),
     in sample order.  (Few entries: done on the host.)"""
     idx = np.array(chosen, dtype=np.uint64)
@@ -118,7 +118,7 @@ def _subset(chosen, n: int, pass_index: int):
     return mi.UInt32(idx[keep].astype(np.uint32))
 
 
-def _pick(candidates, grid: SampleGrid, c: int, pass_index: int):
+def pick(candidates, grid: SampleGrid, c: int, pass_index: int):
     """Samples among ``candidates`` (indices) at least ``c`` pixels apart: the
     lowest-priority candidate of each ``c`` x ``c`` cell, kept unless a
     neighbouring cell's pick is closer than ``c`` and has a lower priority."""

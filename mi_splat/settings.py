@@ -189,6 +189,12 @@ PARAMETERS = (
         "BSDF samples per pixel sample for glossy lobes too sharp for the cache, and for "
         "specular (delta) reflection: their indirect light is traced rather than "
         "interpolated.")),
+    Param('chain_records', bool, False, doc=(
+        "With ``chain_gather``: also place records where traced lobes lead and no "
+        "record reaches (in passes, as for the image), so that the gathers find records "
+        "there rather than tracing ``path`` on. Measured on mirror, glass and plastic "
+        "spheres at ``max_depth`` 6: up to twice the time, and lower error on glass only "
+        "(``docs/measurements.md``), hence off.")),
     Param('multibounce', str, 'path', choices=('path', 'cache'), doc=(
         "With ``max_depth`` > 3, how records get the light of their hemisphere rays' hits "
         "beyond one bounce: ``'path'``, Mitsuba's ``path`` from each hit; ``'cache'``, "

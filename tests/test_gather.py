@@ -80,20 +80,37 @@ def test_cached_multibounce_matches_path():
     assert not np.allclose(img, other)              # the option does change the records
 
 
-def test_chain_gather_serves_the_far_side_of_a_mirror():
-    """With max_depth > 3, a mirror's reflection of the records-covered
-    scene takes its indirect light from a gather: the same mean as
-    tracing `path` on, with less noise (measured: relMSE 1.8e-3 against
-    1.2e-2 on the mirror sphere of tests/test_materials.py)."""
+def mirror_sphere_renders(option, values):
+    """The mirror sphere of tests/test_materials.py at max_depth 6, rendered
+    with ``option`` at each of ``values``: each render's sphere matches
+    `path` in the mean (within 2%); returns {value: (relMSE, records)}."""
     import test_materials as tm
     scene = tm.sphere_scene({'type': 'conductor'})
     mask = tm.sphere_pixels(scene)
     ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 6}),
                              spp=2048, seed=2))
-    err = {}
-    for g in (True, False):
-        integ = splat_integrator(max_depth=6, accuracy=0.1, chain_gather=g)
+    out = {}
+    for value in values:
+        integ = splat_integrator(max_depth=6, accuracy=0.1, **{option: value})
         img = np.array(mi.render(scene, integrator=integ, spp=16, seed=1))
-        assert img[mask].mean() == pytest.approx(ref[mask].mean(), rel=0.02)
-        err[g] = np.mean((img[mask] - ref[mask]) ** 2 / (ref[mask] ** 2 + 0.01))
-    assert err[True] < 0.5 * err[False], err
+        assert img[mask].mean() == pytest.approx(ref[mask].mean(), rel=0.02), (option, value)
+        out[value] = (np.mean((img[mask] - ref[mask]) ** 2 / (ref[mask] ** 2 + 0.01)),
+                      integ.stats['records'])
+    return out
+
+
+def test_chain_gather_serves_the_far_side_of_a_mirror():
+    """With max_depth > 3, a mirror's reflection of the records-covered
+    scene takes its indirect light from a gather: the same mean as
+    tracing `path` on, with less noise (measured: relMSE 1.8e-3 against
+    1.2e-2 on the mirror sphere of tests/test_materials.py)."""
+    out = mirror_sphere_renders('chain_gather', (True, False))
+    assert out[True][0] < 0.5 * out[False][0], out
+
+
+def test_chain_records_fill_what_the_gather_misses():
+    """chain_records=True places records where a mirror's reflections land
+    and none reached: the cache grows, and the mirror sphere still matches
+    `path` (mean within 2%; measured +1.4%)."""
+    out = mirror_sphere_renders('chain_records', (False, True))
+    assert out[True][1] > out[False][1], out
