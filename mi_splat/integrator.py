@@ -395,6 +395,8 @@ def _join_stats(parts: list) -> dict:
     served = sum(p['samples'] for p in parts)
     out['covered'] = sum(p['covered'] * p['samples'] for p in parts) / max(served, 1)
     out['seconds'] = {k: sum(p['seconds'][k] for p in parts) for k in last['seconds']}
+    out['clamped'] = {kind: {b: sum(p['clamped'].get(kind, {}).get(b, 0) for p in parts)
+                             for b in ('min', 'max')} for kind in last['clamped']}
     out['bands'] = len(parts)
     return out
 

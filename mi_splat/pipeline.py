@@ -57,6 +57,7 @@ class RenderStats(TypedDict):
     seconds: dict               # per stage (StageTimer.STAGES) and 'total'
     invalid_samples: int        # samples (and direct-light rays) with NaN or negative light
     bands: int                  # bands of rows the film was rendered in (band_samples)
+    clamped: dict               # per kind: new records whose radius hit the 'min' or 'max' bound
 
 
 class StageTimer:
@@ -104,12 +105,15 @@ class KindRun:
     serves and the records it may still add; what placement works with."""
 
     def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, max_records: int,
-                 source=None):
+                 source=None, coverage: str = 'sample'):
         self.kind, self.scene, self.target, self.timer = kind, scene, target, timer
         self.seed = int(seed)
         self.cached = len(kind.cache)
         self.buffer = SplatBuffer(target.grid.count)
         self.valid = kind.serves(target.gb)
+        # the samples whose coverage placement seeks ('sample': every one;
+        # 'pixel': each pixel's first, and those across a silhouette from it)
+        self.seek = self.valid & _coverage_samples(target.gb, target.grid, coverage)
         self.max_new = max(0, max_records - self.cached)
         self.work = {}
         self.made = []          # this render's records so far
@@ -127,7 +131,7 @@ class KindRun:
                 self.work[key] = self.work.get(key, 0) + value
 
     def uncovered(self) -> mi.Bool:
-        return self.kind.weighting.uncovered(self.buffer, self.valid)
+        return self.kind.weighting.uncovered(self.buffer, self.seek)
 
     def add(self, points, pass_index: int):
         """Compute records at ``points`` and splat them: ``(records, rays)``.
@@ -140,6 +144,14 @@ class KindRun:
                                               lookup=lookup)
         self.splat(records)
         self.made.append(records)
+        # how many records the screen-space bounds on their radii clamped
+        if records is not None and len(records):
+            scale = points.footprint / self.kind.accuracy
+            lo = self.kind.settings.min_radius * scale
+            hi = self.kind.settings.max_radius * scale
+            for key, hit in (('clamped_min', records.R <= lo * 1.0001),
+                             ('clamped_max', records.R >= hi * 0.9999)):
+                self.work[key] = self.work.get(key, 0) + int(dr.count(hit)[0])
         return records, rays
 
     def concat(self, parts):
@@ -165,7 +177,8 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
                            materials=ctx.materials if glossy else None,
                            strata=strata(grid, seed, 1))
         target = SplatTarget.of(gb, sensor, grid)
-    runs = [KindRun(k, scene, target, timer, seed, settings.max_records) for k in kinds]
+    runs = [KindRun(k, scene, target, timer, seed, settings.max_records,
+                    coverage=settings.coverage) for k in kinds]
     if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
         for run in runs:
             run.source = runs[0]
@@ -222,6 +235,26 @@ def strata(grid, seed, per_sample):
         lane += dr.opaque(mi.UInt32, grid.first * per_sample)
     return PixelStrata(lane, grid.spp * per_sample,
                        (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF)
+
+
+def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
+    """The samples placement must cover.  'sample': all.  'pixel': the first
+    valid sample of each pixel, and any sample across a silhouette from it
+    (a depth more than 10% apart, or normals more than 30 degrees apart):
+    the other samples of a pixel lie on the same surface, close to the
+    first, and take the records that cover it (where none reaches one, the
+    hole-filling estimate)."""
+    if coverage == 'sample' or grid.spp == 1:
+        return mi.Bool(True)
+    i = dr.arange(mi.UInt32, grid.count)
+    first = (i // grid.spp) * grid.spp
+    v0 = dr.gather(mi.Bool, gb.valid, first)
+    p0 = dr.gather(mi.Point3f, gb.p, first)
+    n0 = dr.gather(mi.Vector3f, gb.n, first)
+    t = dr.norm(gb.p - gb.o)
+    t0 = dr.norm(p0 - gb.o)
+    across = (dr.abs(t - t0) > 0.1 * t0) | (dr.dot(gb.n, n0) < 0.866)
+    return (i == first) | ~v0 | across
 
 
 def _place(settings, gb, grid, runs, timer, budget=None):
@@ -412,7 +445,10 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> Ren
     radiance = by_name.get('radiance')
     work_r = radiance[0].work if radiance else {}
     work_i = by_name['irradiance'][0].work if 'irradiance' in by_name else {}
+    clamped = {run.kind.name: {'min': run.work.get('clamped_min', 0),
+                               'max': run.work.get('clamped_max', 0)} for run in runs}
     return RenderStats(
+        clamped=clamped,
         records=n_i, new_records=n_i - c_i, radiance_records=n_r, new_radiance_records=n_r - c_r,
         passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
         covered=1.0 - uncovered / served if served else 1.0,

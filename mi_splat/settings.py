@@ -132,7 +132,7 @@ PARAMETERS = (
         "The default "
         "was chosen on the speed-against-accuracy chart of the sun-and-sky Sponza "
         "(``docs/charts/sponza_sun_sky_512.png``).")),
-    Param('min_radius', float, 2.0, lo=0.0, lo_open=True, doc=(
+    Param('min_radius', float, 4.0, lo=0.0, lo_open=True, doc=(
         "Smallest splat radius a R_k of a record, in pixels at the record's depth in the "
         "view that created it (screen-space clamping of R_k, Tabellion and Lamorlette "
         "2004): it bounds the record count in concave corners, where R_k tends to zero.")),
@@ -169,6 +169,11 @@ PARAMETERS = (
         "``'parallel'``: passes of well-separated records computed in batches; "
         "``'sequential'``: the paper's pixel-by-pixel scan, one record at a time (a "
         "reference for small images only).")),
+    Param('coverage', str, 'sample', choices=('sample', 'pixel'), doc=(
+        "Which samples placement must cover (Eq. 10): ``'sample'``, every one; "
+        "``'pixel'``, the first of each pixel and those across a silhouette from it "
+        "(the rest take the records that cover their pixel's first sample, or the "
+        "hole-filling estimate where none reaches).")),
     Param('weighting', str, 'paper', choices=('paper', 'smooth'), doc=(
         "``'paper'``: accumulate w_k of Eq. (2), which jumps from 1/a to 0 at the edge "
         "of a record's sphere (the seams of classic irradiance caching can show as "

@@ -4,9 +4,10 @@ The reference (tests/data/cornell_box_128_path3_16384spp.npy) is Mitsuba's
 path tracer at 16384 spp, made by tests/data/make_references.py; its own
 noise is about 1e-5 in relMSE.  Measured (llvm_ad_rgb, seed 0, 16 spp x 8
 emitter samples stratified across the pixel, 4 direct-light rays per sample):
-relMSE 6.8e-4 at a = 0.3, 4.0e-4 at a = 0.15, 2.2e-4 at a = 0.1 (before the
-direct light was stratified: 1.25e-3, 0.98e-3, 0.89e-3, about 0.6e-3 of it
-direct-light noise).
+relMSE 6.6e-4 at a = 0.3, 4.0e-4 at a = 0.15, 2.2e-4 at a = 0.1 with the
+4-pixel minimum splat radius (6.8e-4, 4.0e-4, 2.2e-4 with 2 pixels; before
+the direct light was stratified: 1.25e-3, 0.98e-3, 0.89e-3, about 0.6e-3 of
+it direct-light noise).
 """
 
 import numpy as np
@@ -57,10 +58,10 @@ def test_indirect_is_the_cached_part(reference):
 # ----------------------------------------------------------------------------
 # Reference: tests/data/cornell_glossy_128_path3_16384spp.npy.  Measured
 # (llvm_ad_rgb, seed 0, 16 spp x 8 emitter samples, 512 rays per record,
-# auto order 7): relMSE 4.1e-4 in all at radiance_accuracy 0.2; on the
-# glossy wall 4.2e-4, 2.5e-4, 2.1e-4 at radiance_accuracy 0.4, 0.2, 0.1
-# (82, 236, 425 radiance records), and 4.6e-3 with its glossy indirect light
-# left out.
+# auto order 7, 4-pixel minimum splat radius): relMSE 4.2e-4 in all at
+# radiance_accuracy 0.2; on the glossy wall 4.5e-4, 2.9e-4, 2.4e-4 at
+# radiance_accuracy 0.4, 0.2, 0.1 (54, 114, 156 radiance records), and
+# 4.6e-3 with its glossy indirect light left out.
 
 GLOSSY_BOUND = 7e-4
 

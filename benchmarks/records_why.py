@@ -1,0 +1,118 @@
+"""Why so many records: where they go and what bounds them.
+
+    python benchmarks/records_why.py [--scene sponza_sun_sky] [--res 512] [--accuracy 0.1]
+
+Renders the scene at the defaults and reports: the records, how many the
+screen-space bounds on their radii clamped, the histogram of their splat
+radii in pixels, how many sit at silhouettes (a depth or normal break in
+their pixel's 3 x 3 neighbourhood) and on open surfaces; then the record
+count, time and error (relMSE less the reference's noise) against spp and
+against min_radius.  Writes docs/charts/<scene>_radii.png and
+benchmarks/results/records_why_<scene>_<res>.json.
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--scene', default='sponza_sun_sky')
+    p.add_argument('--res', type=int, default=512)
+    p.add_argument('--accuracy', type=float, default=0.1)
+    p.add_argument('--ref-spp', type=int, default=4096)
+    args = p.parse_args()
+    mi.set_variant('llvm_ad_rgb')
+    import mi_splat  # noqa: F401
+    from mi_splat import gbuffer, splat
+    from mi_splat.evaluation.metrics import relmse
+    from mi_splat.evaluation.sweep import timed_render
+    from mi_splat.gbuffer import SampleGrid
+    from mi_splat.reference import reference
+
+    scene_file = ROOT / 'scenes' / f'{args.scene}.xml'
+    ref = reference(scene_file, args.res, spp=args.ref_spp)
+    scene = mi.load_file(str(scene_file), res=args.res)
+    sensor = scene.sensors()[0]
+
+    def run(spp=4, **kw):
+        integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy, **kw})
+        timed_render(scene, integ, spp, 0)
+        integ.clear_cache()
+        img, secs = timed_render(scene, integ, spp, 1)
+        return integ, {'records': integ.stats['records'], 'seconds': round(secs, 2),
+                       'relmse_net': relmse(img, ref.image) - ref.noise(),
+                       'clamped_min': integ.stats['clamped']['irradiance']['min'],
+                       'clamped_max': integ.stats['clamped']['irradiance']['max']}
+
+    integ, base = run()
+    records = integ.cache.records
+    grid = SampleGrid.centres(sensor.film())
+    x0, y0, x1, y1, ok = splat.project_boxes(records, sensor, grid, args.accuracy)
+    width = np.array(x1 - x0 + 1, np.float64)
+    radius_px = 0.5 * np.where(np.array(ok), width, np.nan)
+
+    # silhouettes: a depth (> 10%) or normal (> 30 degrees) break around the record's pixel
+    gb = gbuffer.build(scene, sensor, None, grid, centered=True)
+    W, H = grid.width, grid.height
+    depth = np.where(np.array(gb.hit), np.linalg.norm(np.array(gb.p).T - np.array(gb.o).T,
+                                                       axis=1), np.inf).reshape(H, W)
+    nrm = np.array(gb.n).T.reshape(H, W, 3)
+    uv, front = splat.project(sensor, records.p)
+    uv = np.array(uv).T
+    px = np.clip(np.floor(uv[:, 0]).astype(int), 1, W - 2)
+    py = np.clip(np.floor(uv[:, 1]).astype(int), 1, H - 2)
+    edge = np.zeros(len(px), bool)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            d0, d1 = depth[py, px], depth[py + dy, px + dx]
+            with np.errstate(invalid='ignore', divide='ignore'):
+                edge |= ~np.isfinite(d1) | (np.abs(d1 - d0) > 0.1 * d0)
+            edge |= np.sum(nrm[py, px] * nrm[py + dy, px + dx], -1) < np.cos(np.radians(30))
+    seen = np.array(front, bool) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) \
+        & (uv[:, 1] < H)
+    base.update({'at_silhouettes': int(np.sum(edge & seen)), 'open': int(np.sum(~edge & seen)),
+                 'radius_px_median': float(np.nanmedian(radius_px)),
+                 'radius_px_quartiles': [float(np.nanpercentile(radius_px, q)) for q in (25, 75)]})
+    print('defaults', json.dumps(base))
+    rows = {'defaults': base, 'spp': {}, 'min_radius': {}}
+    for spp in (1, 4, 16):
+        rows['spp'][spp] = run(spp=spp)[1]
+        print('spp', spp, json.dumps(rows['spp'][spp]))
+    for mr in (1.0, 2.0, 4.0, 8.0):
+        rows['min_radius'][mr] = run(min_radius=mr)[1]
+        print('min_radius', mr, json.dumps(rows['min_radius'][mr]))
+    rows['coverage'] = {}
+    for cov in ('sample', 'pixel'):
+        rows['coverage'][cov] = run(coverage=cov)[1]
+        print('coverage', cov, json.dumps(rows['coverage'][cov]))
+
+    out = ROOT / 'benchmarks' / 'results' / f'records_why_{args.scene}_{args.res}.json'
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rows, indent=2))
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    bins = np.logspace(np.log10(1.0), np.log10(80.0), 40)
+    ax.hist(radius_px[np.isfinite(radius_px)], bins=bins, color='tab:blue')
+    ax.set_xscale('log')
+    ax.set_xlabel('splat radius a R_k (pixels, from the projected box)')
+    ax.set_ylabel('records')
+    ax.set_title(f'{args.scene} {args.res}^2, a = {args.accuracy}: {base["records"]} records, '
+                 f'{base["clamped_min"]} at the minimum radius', fontsize=8)
+    fig.tight_layout()
+    fig.savefig(ROOT / 'docs' / 'charts' / f'{args.scene}_radii.png', dpi=110)
+    print(f'wrote {out.relative_to(ROOT)} and docs/charts/{args.scene}_radii.png')
+
+
+if __name__ == '__main__':
+    main()
