@@ -14,9 +14,7 @@ benchmarks/results/records_why_<scene>_<res>.json.
 import argparse
 import json
 import pathlib
-import time
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 
@@ -56,9 +54,13 @@ def main():
     integ, base = run()
     records = integ.cache.records
     grid = SampleGrid.centres(sensor.film())
-    x0, y0, x1, y1, ok = splat.project_boxes(records, sensor, grid, args.accuracy)
-    width = np.array(x1 - x0 + 1, np.float64)
-    radius_px = 0.5 * np.where(np.array(ok), width, np.nan)
+    # splat radius a R_k in pixels at the record's distance (perspective camera)
+    rec = records.to_numpy()
+    origin = np.array(sensor.world_transform().translation()).ravel()
+    dist = np.linalg.norm(rec['p'] - origin, axis=1)
+    fov = float(mi.traverse(sensor)['x_fov'][0])
+    pixel = dist * 2.0 * np.tan(np.radians(fov) / 2.0) / grid.width
+    radius_px = args.accuracy * rec['R'] / pixel
 
     # silhouettes: a depth (> 10%) or normal (> 30 degrees) break around the record's pixel
     gb = gbuffer.build(scene, sensor, None, grid, centered=True)
@@ -105,7 +107,7 @@ def main():
     bins = np.logspace(np.log10(1.0), np.log10(80.0), 40)
     ax.hist(radius_px[np.isfinite(radius_px)], bins=bins, color='tab:blue')
     ax.set_xscale('log')
-    ax.set_xlabel('splat radius a R_k (pixels, from the projected box)')
+    ax.set_xlabel('splat radius a R_k (pixels at the record\'s distance)')
     ax.set_ylabel('records')
     ax.set_title(f'{args.scene} {args.res}^2, a = {args.accuracy}: {base["records"]} records, '
                  f'{base["clamped_min"]} at the minimum radius', fontsize=8)
