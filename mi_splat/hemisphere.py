@@ -61,6 +61,7 @@ class RecordSettings:
     min_radius: float      # bounds on the splat radius a R_k, in pixels
     max_radius: float
     extra_bounces: int = 0  # bounces beyond the first (max_depth - 3)
+    radius: str = 'harmonic'  # how irradiance records' R_k comes from their rays
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront
 
 

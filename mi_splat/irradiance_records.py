@@ -72,7 +72,16 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     # --------------------------- Record fields ---------------------------
     E = mi.Color3f(sums[0], sums[1], sums[2]) * (dr.pi / S)
     inv_r_sum = sums[3]
-    R = dr.select(inv_r_sum > 0, S / inv_r_sum, dr.inf)   # harmonic mean distance
+    if settings.radius == 'radiance':
+        # sqrt(E / K), K = sum L / r^2 (luminance): the distance at which a
+        # change of the irradiance reaches its own size, from the light the
+        # nearby surfaces actually send; the harmonic mean for uniform light
+        lum = 0.2126 * sums[0] + 0.7152 * sums[1] + 0.0722 * sums[2]
+        K = sums[22]
+        R = dr.select((K > 0) & (lum > 0), dr.sqrt(lum / dr.maximum(K, 1e-30)), dr.inf)
+        R = dr.select((lum <= 0) & (inv_r_sum > 0), S / inv_r_sum, R)   # (no light at all)
+    else:
+        R = dr.select(inv_r_sum > 0, S / inv_r_sum, dr.inf)   # harmonic mean distance
     R = clamp_radius(R, points, settings, accuracy)
     grad_r = mi.Matrix3f(*sums[4:13])
     grad_t = mi.Matrix3f(*sums[13:22])
@@ -97,8 +106,9 @@ def _reduce_columns(points, L, r, M, N, seed_u):
 
     One lane per (record, azimuth column k) walks up the column j = 0..M-1,
     so cell (j-1, k) is the previous iteration's value and only cell (j, k-1)
-    needs a gather; the sums stay in registers.  Returns 22 arrays of K * N
-    entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major.
+    needs a gather; the sums stay in registers.  Returns 23 arrays of K * N
+    entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major, and
+    the sum of the luminance over r^2 (1).
     """
     S = M * N
     K = dr.width(points.p)
@@ -115,6 +125,7 @@ def _reduce_columns(points, L, r, M, N, seed_u):
 
     E = mi.Color3f(0.0)
     inv_r = mi.Float(0.0)
+    lum_r2 = mi.Float(0.0)
     gr = dr.zeros(mi.Matrix3f, K * N)
     gt = dr.zeros(mi.Matrix3f, K * N)
     L_prev = mi.Color3f(0.0)
@@ -146,9 +157,11 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         gr += _outer(L_j * ((dr.pi / S) * sin_t / dr.maximum(cos_t, 1e-6)), v_phi)
         E += L_j
         inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
+        lum_r2 += (0.2126 * L_j[0] + 0.7152 * L_j[1] + 0.0722 * L_j[2]) \
+            * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
         L_prev = L_j
         r_prev = r_j
         j += 1
 
     return [E[0], E[1], E[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
-        + [gt[a][b] for a in range(3) for b in range(3)]
+        + [gt[a][b] for a in range(3) for b in range(3)] + [lum_r2]

@@ -136,6 +136,12 @@ PARAMETERS = (
         "Smallest splat radius a R_k of a record, in pixels at the record's depth in the "
         "view that created it (screen-space clamping of R_k, Tabellion and Lamorlette "
         "2004): it bounds the record count in concave corners, where R_k tends to zero.")),
+    Param('radius', str, 'harmonic', choices=('harmonic', 'radiance'), doc=(
+        "How an irradiance record's R_k comes from its rays: ``'harmonic'``, the "
+        "harmonic mean of their hit distances (Ward 1988, the paper); ``'radiance'``, "
+        "sqrt(E / sum L / r^2), which weighs each hit by the light it sends (a dark "
+        "occluder nearby shrinks R_k less than a bright one; equal to the harmonic-type "
+        "mean under uniform light).")),
     Param('max_radius', float, 64.0, lo='min_radius', doc=(
         "Largest splat radius a R_k in pixels; it keeps open regions from being covered "
         "by a few blotchy records.")),
