@@ -107,6 +107,27 @@ def _hash(level, x, y, z, table: int):
     return h & dr.opaque(mi.UInt32, table - 1)
 
 
+def _buckets(grid: RecordGrid, p: mi.Point3f, active):
+    """Per level: the level, the cell of ``p`` there and its bucket's entry
+    range (lo, hi)."""
+    h0 = dr.opaque(mi.Float, grid.h0)
+    for level in range(LEVELS):
+        h = h0 * 2.0 ** level
+        cell = [mi.Int32(dr.floor(p[a] / h)) for a in range(3)]
+        key = _hash(mi.UInt32(level), *cell, grid.table)
+        yield (level, cell, dr.gather(mi.UInt32, grid.start, key, active),
+               dr.gather(mi.UInt32, grid.start, key + 1, active))
+
+
+def _entry(table, i, level, cell):
+    """Whether bucket entry ``i`` is of this level and cell (not a hash
+    collision), and its record."""
+    entry, ix, iy, iz, lvl = table
+    ok = (dr.gather(mi.UInt32, lvl, i) == level) & (dr.gather(mi.Int32, ix, i) == cell[0]) \
+        & (dr.gather(mi.Int32, iy, i) == cell[1]) & (dr.gather(mi.Int32, iz, i) == cell[2])
+    return ok, dr.gather(mi.UInt32, entry, i, ok)
+
+
 def gather(records: RecordSet, grid: RecordGrid | None, weighting: Weighting,
            p: mi.Point3f, n: mi.Vector3f, active=True):
     """Eq. (1) at points ``p`` with normals ``n``: the weighted sum of the
@@ -118,16 +139,10 @@ def gather(records: RecordSet, grid: RecordGrid | None, weighting: Weighting,
     if grid is None:
         return sum_E, sum_w
     active = mi.Bool(active)
-    h0 = dr.opaque(mi.Float, grid.h0)
-    for level in range(LEVELS):
-        h = h0 * 2.0 ** level
-        cell = [mi.Int32(dr.floor(p[a] / h)) for a in range(3)]
-        key = _hash(mi.UInt32(level), *cell, grid.table)
-        lo = dr.gather(mi.UInt32, grid.start, key, active)
-        hi = dr.gather(mi.UInt32, grid.start, key + 1, active)
-        sum_E, sum_w = _scan(records, (grid.entry, grid.ix, grid.iy, grid.iz, grid.level),
-                             weighting.accuracy, weighting.accumulated, p, n, active, level,
-                             cell, lo, hi, sum_E, sum_w)
+    table = (grid.entry, grid.ix, grid.iy, grid.iz, grid.level)
+    for level, cell, lo, hi in _buckets(grid, p, active):
+        sum_E, sum_w = _scan(records, table, weighting.accuracy, weighting.accumulated, p, n,
+                             active, level, cell, lo, hi, sum_E, sum_w)
     inv = dr.select(sum_w > 0, dr.rcp(sum_w), 0.0)
     return sum_E * inv, sum_w
 
@@ -138,14 +153,9 @@ def _scan(records, table, accuracy, accumulate, p, n, active, level, cell, lo, h
     """The entries lo..hi of one bucket, for each lane: those of this level
     and cell whose record passes Eq. (3) at the lane's point add to the sums.
     (The grid's arrays come as a tuple: a dataclass would be loop state.)"""
-    entry, ix, iy, iz, lvl = table
     i = mi.UInt32(lo)
     while active & (i < hi):
-        ok = (dr.gather(mi.UInt32, lvl, i) == level) \
-            & (dr.gather(mi.Int32, ix, i) == cell[0]) \
-            & (dr.gather(mi.Int32, iy, i) == cell[1]) \
-            & (dr.gather(mi.Int32, iz, i) == cell[2])
-        k = dr.gather(mi.UInt32, entry, i, ok)
+        ok, k = _entry(table, i, level, cell)
         pk = dr.gather(mi.Point3f, records.p, k, ok)
         nk = dr.gather(mi.Vector3f, records.n, k, ok)
         Rk = dr.gather(mi.Float, records.R, k, ok)
@@ -159,3 +169,37 @@ def _scan(records, table, accuracy, accumulate, p, n, active, level, cell, lo, h
         sum_w += dr.select(ok, wa, 0.0)
         i += 1
     return sum_E, sum_w
+
+
+def clamp_to_neighbours(new: RecordSet, others: RecordSet | None) -> mi.Float:
+    """Neighbour clamping (Krivanek, Bouatouch, Pattanaik, Zara 2006): the
+    radii of ``new`` records so that ``R_k <= R_j + |p_k - p_j|`` for every
+    record j (``others`` and ``new`` alike), which keeps a record next to a
+    small one from reaching over it with a large radius.  The candidates j
+    come from a grid over the new records' spheres of radius R_k (only a j
+    inside that sphere can lower R_k)."""
+    grid = RecordGrid.build(new, 1.0)
+    R = mi.Float(new.R)
+    if grid is None:
+        return R
+    queries = RecordSet.concat([others, new]) if others is not None else new
+    p, Rq = queries.p, queries.R
+    active = dr.isfinite(Rq)
+    table = (grid.entry, grid.ix, grid.iy, grid.iz, grid.level)
+    for level, cell, lo, hi in _buckets(grid, p, active):
+        _scan_min(new.p, new.R, R, table, p, Rq, active, level, cell, lo, hi)
+    dr.eval(R)
+    return R
+
+
+@dr.syntax
+def _scan_min(pk_all, Rk_all, R, table, p, Rq, active, level, cell, lo, hi):
+    """Each query record j lowers the radius of every new record k of its
+    bucket (this level and cell) whose sphere contains it to R_j + |p_k - p_j|."""
+    i = mi.UInt32(lo)
+    while active & (i < hi):
+        ok, k = _entry(table, i, level, cell)
+        d = dr.norm(dr.gather(mi.Point3f, pk_all, k, ok) - p)
+        ok &= d < dr.gather(mi.Float, Rk_all, k, ok)
+        dr.scatter_reduce(dr.ReduceOp.Min, R, Rq + d, k, ok)
+        i += 1

@@ -29,7 +29,7 @@ import mitsuba as mi
 from . import direct, gbuffer, hsh, placement
 from .gbuffer import GBuffer, SampleGrid
 from .brdf import NOT_DIFFUSE
-from .gather import gather
+from .gather import clamp_to_neighbours, gather
 from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
 from .splat import SplatBuffer, SplatTarget
@@ -117,6 +117,7 @@ class KindRun:
         self.max_new = max(0, max_records - self.cached)
         self.work = {}
         self.made = []          # this render's records so far
+        self.neighbour_clamp = False
         self.source = source    # the irradiance run whose records serve hits (multibounce)
 
     def lookup(self):
@@ -142,6 +143,8 @@ class KindRun:
             lookup = self.source.lookup() if self.source is not None else None
             records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF,
                                               lookup=lookup)
+            if self.neighbour_clamp and records is not None and len(records):
+                self._clamp(records, points)
         self.splat(records)
         self.made.append(records)
         # how many records the screen-space bounds on their radii clamped
@@ -153,6 +156,15 @@ class KindRun:
                              ('clamped_max', records.R >= hi * 0.9999)):
                 self.work[key] = self.work.get(key, 0) + int(dr.count(hit)[0])
         return records, rays
+
+    def _clamp(self, records, points):
+        """Neighbour clamping of new irradiance records' radii against every
+        record so far (:func:`mi_splat.gather.clamp_to_neighbours`), never
+        below the screen-space minimum."""
+        others = self.kind.cache.RECORDS.concat([self.kind.cache.records] + self.made)
+        lo = self.kind.settings.min_radius * points.footprint / self.kind.accuracy
+        records.R = dr.maximum(clamp_to_neighbours(records, others), dr.minimum(lo, records.R))
+        dr.eval(records.R)
 
     def concat(self, parts):
         return self.kind.cache.RECORDS.concat(parts)
@@ -179,6 +191,8 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
         target = SplatTarget.of(gb, sensor, grid)
     runs = [KindRun(k, scene, target, timer, seed, settings.max_records,
                     coverage=settings.coverage) for k in kinds]
+    if settings.neighbour_clamp and runs and runs[0].kind.name == 'irradiance':
+        runs[0].neighbour_clamp = True
     if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
         for run in runs:
             run.source = runs[0]

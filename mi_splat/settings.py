@@ -142,6 +142,10 @@ PARAMETERS = (
         "sqrt(E / sum L / r^2), which weighs each hit by the light it sends (a dark "
         "occluder nearby shrinks R_k less than a bright one; equal to the harmonic-type "
         "mean under uniform light).")),
+    Param('neighbour_clamp', bool, False, doc=(
+        "Neighbour clamping (Krivanek et al. 2006): each new irradiance record's R_k is "
+        "kept below R_j + |p_k - p_j| for every record j so far, never below the "
+        "screen-space minimum.")),
     Param('max_radius', float, 64.0, lo='min_radius', doc=(
         "Largest splat radius a R_k in pixels; it keeps open regions from being covered "
         "by a few blotchy records.")),

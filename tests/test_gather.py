@@ -114,3 +114,24 @@ def test_chain_records_fill_what_the_gather_misses():
     `path` (mean within 2%; measured +1.4%)."""
     out = mirror_sphere_renders('chain_records', (False, True))
     assert out[True][1] > out[False][1], out
+
+
+def test_neighbour_clamping_bounds_each_radius_by_its_elders():
+    """neighbour_clamp=True: every record's R_k is at most R_j + |p_k - p_j|
+    for every record j made before it (brute force over all pairs), and some
+    radii did shrink."""
+    scene = cornell(32)
+    out = {}
+    for on in (False, True):
+        integ = splat_integrator(hemisphere_samples=64, min_radius=1e-3, neighbour_clamp=on)
+        mi.render(scene, integrator=integ, spp=1, seed=2)
+        out[on] = integ.cache.to_numpy()
+    rec = out[True]
+    d = np.linalg.norm(rec['p'][:, None] - rec['p'][None], axis=-1)
+    bound = rec['R'][None, :] + d                       # [k, j]: R_j + |p_k - p_j|
+    earlier = np.tril(np.ones_like(d, bool), -1)        # j made before k
+    assert np.all((rec['R'][:, None] <= bound * (1 + 1e-4)) | ~earlier)
+    plain = out[False]
+    bound0 = plain['R'][None, :] + np.linalg.norm(plain['p'][:, None] - plain['p'][None], axis=-1)
+    earlier0 = np.tril(np.ones_like(bound0, bool), -1)
+    assert np.any((plain['R'][:, None] > bound0 * 1.01) & earlier0)   # the plain radii break it
