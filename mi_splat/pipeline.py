@@ -104,8 +104,7 @@ class KindRun:
     """One kind of record during one render: its splat buffer, the samples it
     serves and the records it may still add; what placement works with."""
 
-    def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, max_records: int,
-                 source=None, coverage: str = 'sample'):
+    def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, settings):
         self.kind, self.scene, self.target, self.timer = kind, scene, target, timer
         self.seed = int(seed)
         self.cached = len(kind.cache)
@@ -113,12 +112,12 @@ class KindRun:
         self.valid = kind.serves(target.gb)
         # the samples whose coverage placement seeks ('sample': every one;
         # 'pixel': each pixel's first, and those across a silhouette from it)
-        self.seek = self.valid & _coverage_samples(target.gb, target.grid, coverage)
-        self.max_new = max(0, max_records - self.cached)
+        self.seek = self.valid & _coverage_samples(target.gb, target.grid, settings.coverage)
+        self.max_new = max(0, settings.max_records - self.cached)
+        self.neighbour_clamp = settings.neighbour_clamp and kind.name == 'irradiance'
         self.work = {}
         self.made = []          # this render's records so far
-        self.neighbour_clamp = False
-        self.source = source    # the irradiance run whose records serve hits (multibounce)
+        self.source = None      # the irradiance run whose records serve hits (multibounce)
 
     def lookup(self):
         """(records, RecordGrid, Weighting) of the irradiance records so far
@@ -149,20 +148,23 @@ class KindRun:
         self.made.append(records)
         # how many records the screen-space bounds on their radii clamped
         if records is not None and len(records):
-            scale = points.footprint / self.kind.accuracy
-            lo = self.kind.settings.min_radius * scale
-            hi = self.kind.settings.max_radius * scale
+            lo, hi = self._bounds(points)
             for key, hit in (('clamped_min', records.R <= lo * 1.0001),
                              ('clamped_max', records.R >= hi * 0.9999)):
                 self.work[key] = self.work.get(key, 0) + int(dr.count(hit)[0])
         return records, rays
+
+    def _bounds(self, points):
+        """The screen-space bounds on the radii R_k of records at ``points``."""
+        scale = points.footprint / self.kind.accuracy
+        return self.kind.settings.min_radius * scale, self.kind.settings.max_radius * scale
 
     def _clamp(self, records, points):
         """Neighbour clamping of new irradiance records' radii against every
         record so far (:func:`mi_splat.gather.clamp_to_neighbours`), never
         below the screen-space minimum."""
         others = self.kind.cache.RECORDS.concat([self.kind.cache.records] + self.made)
-        lo = self.kind.settings.min_radius * points.footprint / self.kind.accuracy
+        lo, _ = self._bounds(points)
         records.R = dr.maximum(clamp_to_neighbours(records, others), dr.minimum(lo, records.R))
         dr.eval(records.R)
 
@@ -189,10 +191,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
                            materials=ctx.materials if glossy else None,
                            strata=strata(grid, seed, 1))
         target = SplatTarget.of(gb, sensor, grid)
-    runs = [KindRun(k, scene, target, timer, seed, settings.max_records,
-                    coverage=settings.coverage) for k in kinds]
-    if settings.neighbour_clamp and runs and runs[0].kind.name == 'irradiance':
-        runs[0].neighbour_clamp = True
+    runs = [KindRun(k, scene, target, timer, seed, settings) for k in kinds]
     if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
         for run in runs:
             run.source = runs[0]

@@ -11,6 +11,7 @@ from mi_splat.kinds import IrradianceKind
 from mi_splat.lights import LightRouting
 from mi_splat.pipeline import KindRun, StageTimer
 from mi_splat.records import RecordCache
+from mi_splat.settings import read
 
 
 @pytest.mark.parametrize('res, a, spp', [(64, 0.3, 1), (48, 0.15, 2)])
@@ -46,7 +47,7 @@ def test_every_valid_sample_covered():
     weighting = splat.Weighting(a)
     kind = IrradianceKind(RecordCache(), weighting, settings, LightRouting(scene), True)
     target = splat.SplatTarget.of(gb, sensor, grid)
-    run = KindRun(kind, scene, target, StageTimer(), seed=0, max_records=10**6)
+    run = KindRun(kind, scene, target, StageTimer(), 0, read({'max_records': 10**6}))
     result, = placement.place_parallel(gb, grid, [run], start_cell=64, max_passes=64)
     assert result.uncovered == 0 and result.passes < 20
     fresh = splat.SplatBuffer(grid.count)
