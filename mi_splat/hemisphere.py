@@ -6,7 +6,7 @@ irradiance records, cell (j, k) spanning ``sin^2(theta) in [j/M, (j+1)/M]``
 and ``phi in [2 pi k/N, 2 pi (k+1)/N]`` with one jittered, cosine-distributed
 ray each; of equal solid angle for radiance records.  :func:`trace` casts
 a chunk of records' rays in one wavefront and returns the radiance each
-brings (:func:`mi_splat.transport.incident_radiance`) and its hit distance;
+brings (:func:`mi_splat.transport.cached_incident`) and its hit distance;
 :mod:`mi_splat.irradiance_records` and :mod:`mi_splat.radiance_records` turn
 them into records.
 """

@@ -16,7 +16,6 @@ import mitsuba as mi
 
 # Groups of dimensions (each takes up to four coordinates)
 PIXEL, APERTURE, EMITTER, BSDF = 0, 1, 2, 3
-EMITTER_T, BSDF_T = 4, 5      # (+ 2 k: the k-th transmission estimate)
 
 # Fixed-point multipliers of the R_d sequences (Roberts 2018): the inverse
 # powers of the generalised golden ratio phi_d (x^(d+1) = x + 1), times 2^32

@@ -9,16 +9,6 @@ from .brdf import NOT_DIFFUSE
 from .direct import hit_direct
 
 
-def incident_radiance(scene, routing, sampler, ray, extra_bounces, path_integrator,
-                      active=True):
-    """Radiance arriving along ``ray`` *excluding* the emission at its hit
-    that direct light counts (see :func:`incident_radiance_and_distance`);
-    zero where ``active`` is false."""
-    L, _, _ = incident_radiance_and_distance(scene, routing, sampler, mi.Ray3f(ray),
-                                             extra_bounces, path_integrator, active)
-    return L
-
-
 def incident_radiance_and_distance(scene, routing, sampler, ray, extra_bounces,
                                    path_integrator, active=True):
     """Radiance arriving along hemisphere rays: the emission of the cached
@@ -57,8 +47,9 @@ def _beyond(scene, sampler, ray, si, active, path_integrator, ctx):
 
 def chain_radiance(scene, routing, sampler, ray, extra_bounces, path_integrator, lookup,
                    active=True):
-    """:func:`incident_radiance` for rays that leave a camera path's vertex
-    through a traced lobe (a mirror, glass): see :func:`cached_incident`."""
+    """Radiance arriving along rays that leave a camera path's vertex
+    through a traced lobe (a mirror, glass): :func:`cached_incident`
+    without the distances."""
     L, _, _ = cached_incident(scene, routing, sampler, mi.Ray3f(ray), extra_bounces,
                               path_integrator, lookup, active)
     return L
