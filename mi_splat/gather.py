@@ -100,6 +100,13 @@ class RecordGrid:
         return RecordGrid(h0, levels, table, start, *out)
 
 
+def lookup(records: RecordSet | None, weighting: Weighting):
+    """What a gather needs of a record set: ``(records, RecordGrid,
+    Weighting)``, or None where there is no record to gather."""
+    grid = RecordGrid.build(records, weighting.accuracy)
+    return None if grid is None else (records, grid, weighting)
+
+
 def _hash(level, x, y, z, table: int):
     h = mi.UInt32(x) * 73856093 ^ mi.UInt32(y) * 19349663 ^ mi.UInt32(z) * 83492791 \
         ^ mi.UInt32(level) * 2654435761

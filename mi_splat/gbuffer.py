@@ -197,6 +197,16 @@ def diffuse_reflectance(si: mi.SurfaceInteraction3f, bsdf, active=True) -> mi.Co
     return rho
 
 
+def record_surface(si: mi.SurfaceInteraction3f, bsdf, active):
+    """What irradiance records need of a surface hit: the diffuse albedo
+    ``rho`` of its diffuse lobe (zero where not ``active``), whether it
+    receives records, and its shading normal turned towards the viewer."""
+    rho = dr.select(active, diffuse_reflectance(si, bsdf, active), 0.0)
+    front = mi.Frame3f.cos_theta(si.wi) > 0
+    n = mi.Vector3f(dr.select(front, si.sh_frame.n, -si.sh_frame.n))
+    return mi.Color3f(rho), receives_records(si, bsdf, rho), n
+
+
 def receives_records(si: mi.SurfaceInteraction3f, bsdf, rho) -> mi.Bool:
     """Whether a camera ray's hit gets irradiance records: a surface whose
     side facing the ray reflects diffusely."""
@@ -225,10 +235,7 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
         mat = dr.select(front, mat, NONE)        # radiance records serve the facing side
     else:
         mat, traced, whole = mi.UInt32(NONE), mi.Bool(False), mi.Bool(False)
-    rho = dr.select(hit & ~whole, diffuse_reflectance(si, bsdf, hit), 0.0)
-
-    valid = receives_records(si, bsdf, rho)
-    n = dr.select(front, si.sh_frame.n, -si.sh_frame.n)
+    rho, valid, n = record_surface(si, bsdf, hit & ~whole)
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
 
     # World-space size of one pixel at the hit: distance between the ray and

@@ -29,12 +29,11 @@ import mitsuba as mi
 from . import direct, gbuffer, hsh, placement
 from .gbuffer import GBuffer, SampleGrid
 from .brdf import NOT_DIFFUSE
-from .gather import clamp_to_neighbours, gather
+from .gather import clamp_to_neighbours, gather, lookup
 from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
 from .splat import SplatBuffer, SplatTarget
 from .strata import PixelStrata
-from .gather import RecordGrid
 from .transport import chain_radiance
 
 
@@ -100,6 +99,11 @@ class SceneContext:
     path: object = None         # Mitsuba's `path` for bounces beyond the first (max_depth > 3)
 
 
+def _so_far(kind, made: list):
+    """The records of ``kind`` so far: its cache's and those ``made`` since."""
+    return kind.cache.RECORDS.concat([kind.cache.records] + made)
+
+
 class KindRun:
     """One kind of record during one render: its splat buffer, the samples it
     serves and the records it may still add; what placement works with."""
@@ -119,11 +123,13 @@ class KindRun:
         self.made = []          # this render's records so far
         self.source = None      # the irradiance run whose records serve hits (multibounce)
 
+    def so_far(self):
+        return _so_far(self.kind, self.made)
+
     def lookup(self):
-        """(records, RecordGrid, Weighting) of the irradiance records so far
-        (the cache's and this render's), for ``multibounce='cache'``."""
-        records = self.kind.cache.RECORDS.concat([self.kind.cache.records] + self.made)
-        return records, RecordGrid.build(records, self.kind.accuracy), self.kind.weighting
+        """:func:`mi_splat.gather.lookup` of the records so far, for
+        ``multibounce='cache'``."""
+        return lookup(self.so_far(), self.kind.weighting)
 
     def splat(self, records):
         with self.timer(self.kind.stages[1]):
@@ -163,9 +169,9 @@ class KindRun:
         """Neighbour clamping of new irradiance records' radii against every
         record so far (:func:`mi_splat.gather.clamp_to_neighbours`), never
         below the screen-space minimum."""
-        others = self.kind.cache.RECORDS.concat([self.kind.cache.records] + self.made)
         lo, _ = self._bounds(points)
-        records.R = dr.maximum(clamp_to_neighbours(records, others), dr.minimum(lo, records.R))
+        records.R = dr.maximum(clamp_to_neighbours(records, self.so_far()),
+                               dr.minimum(lo, records.R))
         dr.eval(records.R)
 
     def concat(self, parts):
@@ -319,19 +325,17 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
     if count == 0:
         return mi.Color3f(0.0), 0
 
-    lookup, chain_rays = None, 0
+    cache_lookup, chain_rays = None, 0
     irradiance = [k for k in kinds if k.name == 'irradiance']
     if settings.chain_gather and irradiance and ctx.record_settings.extra_bounces:
         kind = irradiance[0]
         if settings.chain_records:
             chain_rays = _chain_records(ctx, settings, kind, sampler, gb, grid)
-        if len(kind.cache):
-            lookup = (kind.cache.records, RecordGrid.build(kind.cache.records, kind.accuracy),
-                      kind.weighting)
+        cache_lookup = lookup(kind.cache.records, kind.weighting)
 
     def incident(s, ray, active):
         return chain_radiance(ctx.scene, ctx.routing, s, ray,
-                              ctx.record_settings.extra_bounces, ctx.path, lookup, active)
+                              ctx.record_settings.extra_bounces, ctx.path, cache_lookup, active)
     # every lobe but the diffuse reflection records serve; every lobe of a
     # BSDF traced whole
     Lt = direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.traced & ~gb.whole,
@@ -347,14 +351,14 @@ def _chain_records(ctx, settings, kind, sampler, gb, grid) -> int:
     """Records where traced lobes lead: one BSDF sample of each traced
     sample's lobes finds the surface it reaches; where that surface receives
     irradiance records and no record reaches it (a gather finds none), new
-    records are placed in passes as for the image (the samples picked at
-    least c pixels apart by the pixels they come from, c shrinking), so that
-    the gathers of :func:`_traced` find records there.  Returns the rays."""
-    from .gbuffer import diffuse_reflectance, receives_records
+    records are placed by the image's own passes
+    (:func:`mi_splat.placement.place_parallel`, the points picked by the
+    pixels they come from), so that the gathers of :func:`_traced` find
+    records there.  Returns the rays."""
     scene = ctx.scene
     active = gb.traced
-    ray = mi.Ray3f(gb.o, gb.d)
-    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
+    si = scene.ray_intersect(mi.Ray3f(gb.o, gb.d), ray_flags=mi.RayFlags.All, coherent=True,
+                             active=active)
     active &= si.is_valid()
     lobes = mi.BSDFContext(mi.TransportMode.Radiance, NOT_DIFFUSE)
     bs, weight = si.bsdf().sample(lobes, si, sampler.next_1d(active), sampler.next_2d(active),
@@ -362,37 +366,46 @@ def _chain_records(ctx, settings, kind, sampler, gb, grid) -> int:
     active &= (bs.pdf > 0) & dr.any(weight != 0)
     ray2 = si.spawn_ray(si.to_world(bs.wo))
     x = scene.ray_intersect(ray2, active)
-    bsdf = x.bsdf()
-    rho = dr.select(active & x.is_valid(), diffuse_reflectance(x, bsdf, active), 0.0)
-    served = active & receives_records(x, bsdf, rho)
-    front = mi.Frame3f.cos_theta(x.wi) > 0
-    n = mi.Vector3f(dr.select(front, x.sh_frame.n, -x.sh_frame.n))
+    _, served, n = gbuffer.record_surface(x, x.bsdf(), active & x.is_valid())
     ng = mi.Vector3f(dr.select(dr.dot(x.n, ray2.d) < 0, x.n, -x.n))
     # one pixel at the chain's length (a planar mirror's image of it)
     t1 = dr.maximum(si.t, 1e-6)
     footprint = mi.Float(gb.footprint * (t1 + dr.select(served, x.t, 0.0)) / t1)
-    p = mi.Point3f(x.p)
-    dr.eval(p, n, ng, footprint, served)
-    rays = 2 * int(dr.count(gb.traced)[0])
-    cell = float(settings.max_radius)
-    for pass_index in range(settings.max_passes):
-        records = kind.cache.records
-        _, w = gather(records, RecordGrid.build(records, kind.accuracy) if records is not None
-                      else None, kind.weighting, p, n, served)
-        candidates = dr.compress(served & (w < kind.weighting.coverage))
-        allowed = settings.max_records - len(kind.cache)
-        if dr.width(candidates) == 0 or allowed <= 0:
-            break
-        chosen = placement.pick(candidates, grid, max(1, int(cell)), pass_index)
-        if dr.width(chosen) > allowed:
-            chosen = placement.subset(chosen, allowed, pass_index)
-        at = RecordPoints(*[dr.gather(type(v), v, chosen) for v in (p, n, ng, footprint)])
-        key = (-2, len(kind.cache), pass_index)
-        new, r = kind.compute(scene, at, hash(key) & 0x7FFFFFFF)
-        kind.cache.append(new, kind.accuracy)
-        rays += r
-        cell = max(1.0, cell * placement.SHRINK)
-    return rays
+    points = RecordPoints(mi.Point3f(x.p), n, ng, footprint)
+    dr.eval(points.p, n, ng, footprint, served)
+    run = _ChainRun(kind, scene, points, served, settings.max_records)
+    result, = placement.place_parallel(points, grid, [run], start_cell=settings.max_radius,
+                                       max_passes=settings.max_passes)
+    kind.cache.append(result.records, kind.accuracy)
+    return 2 * int(dr.count(gb.traced)[0]) + result.rays
+
+
+class _ChainRun:
+    """The points traced lobes lead to, as placement sees a kind of record
+    (:class:`KindRun`'s interface): those that receive records and that no
+    record reaches yet are uncovered."""
+
+    def __init__(self, kind, scene, points: RecordPoints, served, max_records: int):
+        self.kind, self.scene, self.points, self.served = kind, scene, points, served
+        self.cached = len(kind.cache)
+        self.max_new = max(0, max_records - self.cached)
+        self.made = []
+
+    def uncovered(self) -> mi.Bool:
+        found = lookup(_so_far(self.kind, self.made), self.kind.weighting)
+        if found is None:
+            return mi.Bool(self.served)
+        _, w = gather(*found, self.points.p, self.points.n, self.served)
+        return self.served & (w < self.kind.weighting.coverage)
+
+    def add(self, points, pass_index: int):
+        key = (-2, self.cached + sum(len(m) for m in self.made), pass_index)
+        records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF)
+        self.made.append(records)
+        return records, rays
+
+    def concat(self, parts):
+        return self.kind.cache.RECORDS.concat(parts)
 
 
 def _compose(gb, grid, runs, Ld, Lt) -> dict:

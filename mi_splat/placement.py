@@ -55,9 +55,11 @@ class _Progress:
     done: bool = False
 
 
-def _points(gb: GBuffer, index) -> RecordPoints:
-    sub = gb.gather(index)
-    return RecordPoints(sub.p, sub.n, sub.ng, sub.footprint)
+def _points(gb, index) -> RecordPoints:
+    """The record points of samples ``index`` of ``gb`` (a G-buffer, or any
+    points with ``p``, ``n``, ``ng`` and ``footprint``)."""
+    return RecordPoints(*[dr.gather(type(v), v, index) for v in (gb.p, gb.n, gb.ng,
+                                                                  gb.footprint)])
 
 
 def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float,

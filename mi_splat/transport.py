@@ -64,20 +64,17 @@ def cached_incident(scene, routing, sampler, ray, extra_bounces, path_integrator
     at that point; the next-event estimate there then leaves out the cached
     emitters, whose light the records hold), and only its other lobes go on
     with ``path``; elsewhere ``path`` carries all of it.  ``lookup``:
-    ``(records, RecordGrid, Weighting)``, or None (no cache)."""
+    :func:`mi_splat.gather.lookup`, or None (no cache)."""
     from .gather import gather
-    from .gbuffer import diffuse_reflectance, receives_records
-    if lookup is None or lookup[1] is None or extra_bounces == 0:
+    from .gbuffer import record_surface
+    if lookup is None or extra_bounces == 0:
         return incident_radiance_and_distance(scene, routing, sampler, ray, extra_bounces,
                                               path_integrator, active)
     si = scene.ray_intersect(ray, active)
     hit = si.is_valid()
     records, grid, weighting = lookup
     bsdf = si.bsdf(ray)
-    rho = dr.select(hit, diffuse_reflectance(si, bsdf, hit), 0.0)
-    served = receives_records(si, bsdf, rho)
-    front = mi.Frame3f.cos_theta(si.wi) > 0
-    n = dr.select(front, si.sh_frame.n, -si.sh_frame.n)
+    rho, served, n = record_surface(si, bsdf, hit)
     E, w = gather(records, grid, weighting, si.p, n, served)
     covered = served & (w >= weighting.coverage)
     L = hit_direct(scene, routing, sampler, si, hit & ~covered)
