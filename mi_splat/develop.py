@@ -32,6 +32,12 @@ LAYERS = {'rgb': 3, 'direct': 3, 'indirect': 3, 'glossy': 3, 'irradiance': 3,
 RAY_LAYERS = ('rgb', 'direct')   # the layers the direct light's own rays add to
 
 
+def width(name: str, alpha: bool = False) -> int:
+    """Channels layer ``name`` takes in a developed image (``rgb`` one more
+    with the film's alpha)."""
+    return LAYERS[name] + (1 if name == 'rgb' and alpha else 0)
+
+
 def channel_names(name: str) -> list:
     """The channels of layer ``name``: ``<name>.R/G/B``, or ``<name>``."""
     return [f'{name}.{c}' for c in 'RGB'] if LAYERS[name] == 3 else [name]
@@ -102,7 +108,7 @@ def with_records(image, names, alpha: bool, records: np.ndarray) -> mi.TensorXf:
     """``image`` (developed from ``names`` without ``records``) with the
     per-pixel ``records`` image (H, W, 1) put in its place among ``names``."""
     at = list(names).index('records')
-    c = sum(LAYERS[n] + (1 if n == 'rgb' and alpha else 0) for n in names[:at])
+    c = sum(width(n, alpha) for n in names[:at])
     img = np.array(image).reshape(image.shape)
     return mi.TensorXf(np.concatenate([img[..., :c], records, img[..., c:]], -1))
 
@@ -113,7 +119,7 @@ def split_layers(image, names, alpha: bool = False) -> dict:
     img, out, c = np.array(image).reshape(image.shape), {}, 0
     for name in names:
         out[name] = img[..., c:c + LAYERS[name]]
-        c += LAYERS[name] + (1 if name == 'rgb' and alpha else 0)
+        c += width(name, alpha)
     return out
 
 

@@ -371,7 +371,7 @@ def _check_memory(sensor, spp, band_samples, names, alpha):
     film = sensor.film()
     w, h = [int(v) for v in film.crop_size()]
     spp = spp or sensor.sampler().sample_count()
-    channels = sum(develop.LAYERS[n] for n in names) + (1 if alpha else 0) + 1
+    channels = sum(develop.width(n, alpha) for n in names) + 1     # (+ the weight)
     need = min(w * h * spp, band_samples) * BYTES_PER_SAMPLE + 3 * w * h * channels * 4
     if need > 0.9 * total:
         raise MemoryError(

@@ -50,6 +50,8 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from .brdf import OTHER_LOBES
+
 MODES = ('auto', 'exact', 'sample', 'cache')
 MAX_EXACT = 8      # most delta lights evaluated one by one per sample
 DELTA = mi.EmitterFlags.DeltaPosition | mi.EmitterFlags.DeltaDirection
@@ -334,7 +336,6 @@ class LightRouting:
         # Whether some surface has lobes that are not diffuse (mirrors,
         # glass, glossy lobes): next-event estimates at hits then add a BSDF
         # sample there (mi_splat.direct.hit_direct)
-        from .brdf import OTHER_LOBES
         self.other_lobes = any(sh.bsdf() is not None and sh.bsdf().flags() & OTHER_LOBES
                                for sh in scene.shapes())
 

@@ -7,6 +7,8 @@ import mitsuba as mi
 
 from .brdf import NOT_DIFFUSE
 from .direct import hit_direct
+from .gather import gather
+from .gbuffer import record_surface
 
 
 def incident_radiance_and_distance(scene, routing, sampler, ray, extra_bounces,
@@ -65,8 +67,6 @@ def cached_incident(scene, routing, sampler, ray, extra_bounces, path_integrator
     emitters, whose light the records hold), and only its other lobes go on
     with ``path``; elsewhere ``path`` carries all of it.  ``lookup``:
     :func:`mi_splat.gather.lookup`, or None (no cache)."""
-    from .gather import gather
-    from .gbuffer import record_surface
     if lookup is None or extra_bounces == 0:
         return incident_radiance_and_distance(scene, routing, sampler, ray, extra_bounces,
                                               path_integrator, active)
