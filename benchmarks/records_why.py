@@ -19,6 +19,65 @@ import mitsuba as mi
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+GRAZING = 0.2     # the rasterized hemisphere's missing grazing part (cosine-weighted)
+NEAR = (0.0, 0.005, 0.02)   # near planes, fractions of the scene's bounding-box diagonal
+
+
+def hemisphere_estimates(scene, integ, records, count=4096, seed=7):
+    """From our own rays at (up to ``count`` of) the records' points: the
+    harmonic-mean distance R as we compute it; R as the paper's 64 x 64
+    rasterized hemisphere would see it (no grazing 20% of the cosine-weighted
+    hemisphere, nothing nearer than a near plane); and how elongated an
+    elliptical footprint would be: the eigenvalues l1 >= l2 of the tangent
+    tensor T = (2 / S) sum_j t_j t_j^T / r_j (t_j the unit tangent part of
+    ray j; trace T = 2 / R), whose ellipse (axes 1 / l1, 1 / l2) covers
+    (l1 + l2)^2 / (4 l1 l2) times the disc of radius R: about that many times
+    fewer records on open surfaces at the same error along each axis.  Rays
+    through cell centres (no jitter)."""
+    import drjit as dr
+    from mi_splat.hemisphere import RecordPoints, trace
+
+    rec = records.to_numpy()
+    K = len(rec['R'])
+    pick = np.random.default_rng(seed).choice(K, size=min(count, K), replace=False)
+    P = mi.Point3f(*[mi.Float(rec['p'][pick, i]) for i in range(3)])
+    Nrm = mi.Vector3f(*[mi.Float(rec['n'][pick, i]) for i in range(3)])
+    points = RecordPoints(P, Nrm, Nrm, mi.Float(np.ones(len(pick), np.float32)))
+    rs = integ.record_settings
+    M, N = rs.strat.M, rs.strat.N
+    _, r, _ = trace(scene, integ.routing, points, rs, seed,
+                    lambda lane, cell: mi.Point2f(0.5, 0.5), None)
+    r = np.array(r).reshape(len(pick), M, N)
+    inv = np.where(np.isfinite(r), 1.0 / np.maximum(r, 1e-9), 0.0)
+    S = M * N
+    R_ours = S / inv.sum((1, 2))
+    diag = float(dr.norm(scene.bbox().extents()))
+    rings = np.arange(M) < round((1.0 - GRAZING) * M)
+    paper = {}
+    for near in NEAR:
+        seen = inv * (r >= near * diag) * rings[None, :, None]
+        R_p = rings.sum() * N / seen.sum((1, 2))
+        ratio = R_p / R_ours
+        paper[str(near)] = {'R_ratio_median': float(np.median(ratio)),
+                            'R_ratio_quartiles': [float(np.percentile(ratio, q)) for q in (25, 75)],
+                            # records on open surfaces go as 1 / R^2
+                            'records_factor': float(np.mean(1.0 / np.square(ratio)))}
+    phi = 2.0 * np.pi * (np.arange(N) + 0.5) / N
+    c, s_ = np.cos(phi), np.sin(phi)
+    w = inv.sum(1)                                  # per azimuth column: sum of 1 / r
+    T = (2.0 / S) * np.stack([(w * c * c).sum(1), (w * c * s_).sum(1), (w * s_ * s_).sum(1)], 1)
+    tr, det = T[:, 0] + T[:, 2], T[:, 0] * T[:, 2] - T[:, 1] ** 2
+    disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    l1, l2 = tr / 2.0 + disc, np.maximum(tr / 2.0 - disc, 1e-12)
+    ok = tr > 0
+    gain = np.square(l1 + l2) / (4.0 * l1 * l2)
+    return {'records_sampled': int(len(pick)), 'near_of_diagonal': list(NEAR),
+            'paper_hemisphere': paper,
+            'ellipse': {'axis_ratio_median': float(np.median((l1 / l2)[ok])),
+                        'axis_ratio_quartiles': [float(np.percentile((l1 / l2)[ok], q))
+                                                 for q in (25, 75, 90)],
+                        'area_gain_median': float(np.median(gain[ok])),
+                        'area_gain_mean_capped4': float(np.mean(np.minimum(gain[ok], 4.0)))}}
 
 
 def main():
@@ -85,6 +144,8 @@ def main():
                  'radius_px_median': float(np.nanmedian(radius_px)),
                  'radius_px_quartiles': [float(np.nanpercentile(radius_px, q)) for q in (25, 75)]})
     print('defaults', json.dumps(base))
+    base['hemisphere'] = hemisphere_estimates(scene, integ, records)
+    print('hemisphere', json.dumps(base['hemisphere']))
     rows = {'defaults': base, 'spp': {}, 'min_radius': {}}
     for spp in (1, 4, 16):
         rows['spp'][spp] = run(spp=spp)[1]

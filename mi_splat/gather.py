@@ -148,14 +148,15 @@ def gather(records: RecordSet, grid: RecordGrid | None, weighting: Weighting,
     active = mi.Bool(active)
     table = (grid.entry, grid.ix, grid.iy, grid.iz, grid.level)
     for level, cell, lo, hi in _buckets(grid, p, active):
-        sum_E, sum_w = _scan(records, table, weighting.accuracy, weighting.accumulated, p, n,
-                             active, level, cell, lo, hi, sum_E, sum_w)
+        sum_E, sum_w = _scan(records, table, weighting.accuracy, weighting.accumulated,
+                             weighting.normal_weight, p, n, active, level, cell, lo, hi,
+                             sum_E, sum_w)
     inv = dr.select(sum_w > 0, dr.rcp(sum_w), 0.0)
     return sum_E * inv, sum_w
 
 
 @dr.syntax
-def _scan(records, table, accuracy, accumulate, p, n, active, level, cell, lo, hi,
+def _scan(records, table, accuracy, accumulate, kappa, p, n, active, level, cell, lo, hi,
           sum_E, sum_w):
     """The entries lo..hi of one bucket, for each lane: those of this level
     and cell whose record passes Eq. (3) at the lane's point add to the sums.
@@ -166,7 +167,7 @@ def _scan(records, table, accuracy, accumulate, p, n, active, level, cell, lo, h
         pk = dr.gather(mi.Point3f, records.p, k, ok)
         nk = dr.gather(mi.Vector3f, records.n, k, ok)
         Rk = dr.gather(mi.Float, records.R, k, ok)
-        w = record_weight(p, n, pk, nk, Rk)                              # Eq. (2)
+        w = record_weight(p, n, pk, nk, Rk, kappa)                       # Eq. (2)
         ok &= contributes(w, p, n, pk, nk, Rk, accuracy)                 # Eq. (3)
         E = extrapolate(dr.gather(mi.Color3f, records.E, k, ok),          # Eq. (8)
                         dr.gather(mi.Matrix3f, records.grad_r, k, ok),

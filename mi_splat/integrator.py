@@ -214,6 +214,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             image = develop.with_records(image, names, alpha, self._record_count_image(sensor))
         return image
 
+    def _irradiance_weighting(self) -> Weighting:
+        s = self.settings
+        return Weighting(s.accuracy, s.weighting == 'smooth',
+                         s.normal_weight if s.gradients else 1.0)
+
     def _kinds(self, ctx: SceneContext) -> list:
         """The kinds of record this scene needs: none where ``max_depth`` < 3,
         irradiance records, and radiance records where a BSDF has a cached
@@ -221,7 +226,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         s = self.settings
         if not self._indirect_enabled:
             return []
-        kinds = [IrradianceKind(self.cache, Weighting(s.accuracy, s.weighting == 'smooth'),
+        kinds = [IrradianceKind(self.cache, self._irradiance_weighting(),
                                 self.record_settings, ctx.routing, s.gradients, self._path)]
         if ctx.materials.cached:
             kinds.append(RadianceKind(
@@ -322,7 +327,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             gb = gbuffer.build(scene, sensor, None, grid, centered=True)
             buffer = SplatBuffer(grid.count)
             splat.splat(cache.records, SplatTarget.of(gb, sensor, grid), buffer,
-                        Weighting(self.accuracy, self.weighting == 'smooth'))
+                        self._irradiance_weighting())
             E = buffer.normalized()
             return mi.TensorXf(dr.ravel(E), shape=(h, w, 3))
 

@@ -280,7 +280,8 @@ def _place(settings, gb, grid, runs, timer, budget=None):
     if settings.placement == 'parallel':
         placed = placement.place_parallel(gb, grid, runs, start_cell=settings.max_radius,
                                           max_passes=settings.max_passes, timer=timer,
-                                          budget=budget)
+                                          budget=budget, min_cell=max(
+                                              1.0, placement.MIN_CELL * settings.min_radius))
     else:
         placed = placement.place_sequential(gb, grid, runs)
     left = sum(p.uncovered for p in placed)

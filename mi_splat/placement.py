@@ -26,6 +26,7 @@ from .gbuffer import GBuffer, SampleGrid
 from .hemisphere import RecordPoints
 
 SHRINK = 0.7            # cell size factor from one pass to the next
+MIN_CELL = 0.75         # the last passes' spacing, in units of the smallest splat radius
 PRIORITY_MUL = 2654435761  # odd: idx * PRIORITY_MUL mod 2^32 is a permutation
 SEQUENTIAL_MAX_SAMPLES = 1 << 18
 
@@ -63,12 +64,19 @@ def _points(gb, index) -> RecordPoints:
 
 
 def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float,
-                   max_passes: int, timer=None, budget: int | None = None) -> list:
+                   max_passes: int, timer=None, budget: int | None = None,
+                   min_cell: float = 1.0) -> list:
     """Passes of (pick well-separated uncovered samples, compute, splat), for
     every kind of record in each pass; one :class:`PlacementResult` per kind.
 
     ``start_cell`` is the first pass's minimum spacing in pixels (the
-    largest splat radius).  ``budget`` bounds the new records of all kinds
+    largest splat radius); the spacing shrinks by ``SHRINK`` per pass down to
+    ``min_cell``.  Picks of one pass are computed together, blind to each
+    other: picks closer than a record's splat radius mostly cover each
+    other's samples, so ``min_cell`` near the smallest splat radius
+    (:data:`MIN_CELL`) spares those twins (measured in
+    docs/measurements.md: a quarter fewer records at the same error, fewer
+    than the paper's sequential scan).  ``budget`` bounds the new records of all kinds
     together (a progressive frame); when a pass's picks exceed what is left,
     a pseudo-random subset of them is kept, so a frame's records spread over
     the image rather than filling it from the top.  ``timer(name)``, a
@@ -106,7 +114,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             st.made += len(records)
             st.rays += r
         passes += 1
-        cell = max(1.0, cell * SHRINK)
+        cell = max(min_cell, cell * SHRINK)
     return [PlacementResult(kind.concat(st.new), passes, st.left, st.rays)
             for kind, st in zip(kinds, state)]
 

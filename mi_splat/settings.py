@@ -151,6 +151,14 @@ PARAMETERS = (
         "by a few blotchy records.")),
     Param('gradients', bool, True, doc=(
         "Extrapolate records with their rotational and translational gradients (Eq. 8).")),
+    Param('normal_weight', float, 0.25, lo=0.0, hi=1.0, lo_open=True, doc=(
+        "kappa, the weight of Eq. (2)'s normal term for irradiance records: w_k = 1 / "
+        "(|p - p_k| / R_k + kappa sqrt(1 - n . n_k)). 1 is the paper. With ``gradients`` "
+        "the rotational gradient removes the first-order change of E with the normal, "
+        "so kappa < 1 lets records reach further round curved surfaces (a = 0.1 and "
+        "kappa = 0.25 admit 33 degrees between normals, the paper's kappa = 1 8 degrees); "
+        "without gradients kappa is 1 whatever is set. The default was chosen on the "
+        "speed-against-accuracy chart (docs/measurements.md).")),
     Param('direct_light', str, 'auto', choices=lights.MODES, doc=(
         "How each emitter's light is estimated (:mod:`mi_splat.lights`; "
         "``stats['lights']`` says where each went). ``'auto'``: delta lights (point, "

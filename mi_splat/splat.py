@@ -42,9 +42,11 @@ class Weighting:
     zero at the edge of a record's sphere instead of jumping from 1/a to 0
     there, so the normalised image has no seams where a record's influence
     ends (the discs that show in the indirect light with Eq. 2 as it
-    stands).  The test of Eq. (3) is the same either way."""
+    stands).  The test of Eq. (3) is the same either way.  ``normal_weight``
+    scales Eq. (2)'s normal term (1: the paper; see :func:`record_weight`)."""
     accuracy: float
     smooth: bool = False
+    normal_weight: float = 1.0
 
     @property
     def coverage(self) -> float:
@@ -277,13 +279,20 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
 #                       Algorithm 1, one kernel per batch
 # ----------------------------------------------------------------------------
 
-def record_weight(p, n, pk, nk, Rk):
-    """Eq. (2): w_k(p) = 1 / (|p - p_k| / R_k + sqrt(1 - n . n_k)), capped.
+def record_weight(p, n, pk, nk, Rk, normal_weight=1.0):
+    """Eq. (2): w_k(p) = 1 / (|p - p_k| / R_k + kappa sqrt(1 - n . n_k)), capped.
+
+    kappa = ``normal_weight`` is 1 in the paper.  With rotational gradients
+    Eq. (8) removes the first-order change of E under a rotation of the
+    normal, so the error left grows as the square of the angle, as the
+    translational error does with translational gradients; kappa < 1 lets a
+    record reach further round a curved surface (the ``normal_weight``
+    parameter, measured in docs/measurements.md).
 
     For unit normals ``1 - n . n_k = |n - n_k|^2 / 2``; the latter keeps its
     precision in float32 when the normals are nearly equal, where
     ``1 - n . n_k`` cancels and its square root would amplify the error."""
-    err = dr.norm(p - pk) / Rk + dr.norm(n - nk) * dr.sqrt(0.5)
+    err = dr.norm(p - pk) / Rk + dr.norm(n - nk) * (dr.sqrt(0.5) * normal_weight)
     return dr.rcp(dr.maximum(err, 1.0 / W_MAX))
 
 
@@ -389,6 +398,7 @@ def _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y, box,
     # (plain values in the symbolic loop: Dr.Jit would treat the dataclass
     # as loop state)
     spp, accuracy, accumulate = grid.spp, weighting.accuracy, weighting.accumulated
+    kappa = weighting.normal_weight
     lane = dr.arange(mi.UInt32, n_pairs * TILE)
     pair_local = lane // TILE
     pair = pair_local + dr.opaque(mi.UInt32, start)
@@ -417,7 +427,7 @@ def _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y, box,
         active = dr.gather(mi.Bool, gb.valid, sample)
         p = dr.gather(mi.Point3f, gb.p, sample, active)
         n = dr.gather(mi.Vector3f, gb.n, sample, active)
-        w = record_weight(p, n, pk, nk, Rk)                         # Eq. (2)
+        w = record_weight(p, n, pk, nk, Rk, kappa)                  # Eq. (2)
         active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
         E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
         buffer.add(sample, accumulate(w), E, active)

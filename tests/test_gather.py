@@ -10,11 +10,11 @@ from mi_splat.gather import RecordGrid, gather
 from mi_splat.splat import BEHIND_TOLERANCE, W_MAX, Weighting
 
 
-def brute_force(rec, p, n, a, smooth=False):
+def brute_force(rec, p, n, a, smooth=False, kappa=1.0):
     d = p[:, None, :] - rec['p'][None]                       # (P, K, 3)
     dist = np.linalg.norm(d, axis=-1)
     err = dist / rec['R'][None] + np.linalg.norm(n[:, None] - rec['n'][None], axis=-1) \
-        * np.sqrt(0.5)
+        * np.sqrt(0.5) * kappa
     w = 1.0 / np.maximum(err, 1.0 / W_MAX)
     front = np.einsum('pkc,pkc->pk', d, 0.5 * (n[:, None] + rec['n'][None])) \
         < -BEHIND_TOLERANCE * a * rec['R'][None]
@@ -29,8 +29,9 @@ def brute_force(rec, p, n, a, smooth=False):
     return np.where(sw[:, None] > 0, sE / np.where(sw > 0, sw, 1.0)[:, None], 0.0), sw
 
 
-@pytest.mark.parametrize('a, smooth', [(0.15, False), (0.4, True)])
-def test_gather_equals_bruteforce(a, smooth):
+@pytest.mark.parametrize('a, smooth, kappa', [(0.15, False, 1.0), (0.4, True, 1.0),
+                                              (0.15, False, 0.25)])
+def test_gather_equals_bruteforce(a, smooth, kappa):
     scene = cornell(48)
     integ = splat_integrator(accuracy=a, hemisphere_samples=64)
     mi.render(scene, integrator=integ, spp=1)
@@ -44,10 +45,10 @@ def test_gather_equals_bruteforce(a, smooth):
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     grid = RecordGrid.build(records, a)
     assert grid.levels >= 2                                  # radii span octaves
-    E, w = gather(records, grid, Weighting(a, smooth),
+    E, w = gather(records, grid, Weighting(a, smooth, kappa),
                   mi.Point3f(p.T.astype(np.float32)), mi.Vector3f(n.T.astype(np.float32)))
     E, w = np.array(E).T, np.array(w)
-    E_ref, w_ref = brute_force(rec, p, n, a, smooth)
+    E_ref, w_ref = brute_force(rec, p, n, a, smooth, kappa)
     reached = w_ref > 0
     assert 0.1 < reached.mean() < 1.0                         # some points reach none
     np.testing.assert_allclose(w, w_ref, rtol=1e-3, atol=1e-3 * w_ref.max())

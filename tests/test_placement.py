@@ -32,6 +32,26 @@ def test_parallel_close_to_sequential(res, a, spp):
     assert passes['parallel'] <= 20 and passes['parallel'] * 5 < counts['parallel'], passes
 
 
+def test_last_passes_keep_picks_a_splat_radius_apart(monkeypatch):
+    """Picks of one pass are computed blind to each other: with the passes'
+    spacing floored near the smallest splat radius (placement.MIN_CELL)
+    there are fewer twin records than with a one-pixel floor, and no more
+    than the sequential scan makes, every sample still covered."""
+    scene = cornell(64)
+    counts = {}
+    for name, mode, min_cell in (('floored', 'parallel', placement.MIN_CELL),
+                                 ('one pixel', 'parallel', 0.25),
+                                 ('sequential', 'sequential', placement.MIN_CELL)):
+        monkeypatch.setattr(placement, 'MIN_CELL', min_cell)
+        integ = splat_integrator(accuracy=0.15, hemisphere_samples=32, placement=mode,
+                                 min_radius=4)
+        mi.render(scene, integrator=integ, spp=2, seed=3)
+        assert integ.stats['uncovered'] == 0
+        counts[name] = integ.stats['records']
+    assert counts['floored'] <= 0.9 * counts['one pixel'], counts
+    assert counts['floored'] <= counts['sequential'], counts
+
+
 def test_every_valid_sample_covered():
     """Re-splatting the placed records from scratch covers every valid sample
     (Eq. 3 holds for at least one record at each), and the passes are few."""

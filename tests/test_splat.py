@@ -18,16 +18,17 @@ def centre_gbuffer(scene, sensor=None):
     return gb, (grid.height, grid.width)
 
 
-def gather_numpy(gb, rec, a, smooth=False):
+def gather_numpy(gb, rec, a, smooth=False, kappa=1.0):
     """Eq. (1) at every pixel by looping over nothing but NumPy broadcasting:
     every record against every G-buffer point, no bounding boxes.  With
-    ``smooth`` the accumulated weight is w - 1/a."""
+    ``smooth`` the accumulated weight is w - 1/a; ``kappa`` weighs the
+    normal term of Eq. (2)."""
     p, n = gb['p'][:, None, :].astype(np.float64), gb['n'][:, None, :].astype(np.float64)
     pk, nk = rec['p'][None].astype(np.float64), rec['n'][None].astype(np.float64)
     Rk = rec['R'][None].astype(np.float64)
     d = p - pk
     # sqrt(1 - n . n_k) written as |n - n_k| / sqrt(2), exact for unit normals
-    err = np.linalg.norm(d, axis=-1) / Rk + np.linalg.norm(n - nk, axis=-1) / np.sqrt(2)
+    err = np.linalg.norm(d, axis=-1) / Rk + kappa * np.linalg.norm(n - nk, axis=-1) / np.sqrt(2)
     w = 1.0 / np.maximum(err, 1.0 / splat.W_MAX)                              # Eq. (2)
     front = np.sum(d * 0.5 * (n + nk), -1) < -splat.BEHIND_TOLERANCE * a * Rk
     ok = (w >= 1.0 / a) & ~front & gb['valid'][:, None]                       # Eq. (3)
@@ -41,16 +42,16 @@ def gather_numpy(gb, rec, a, smooth=False):
     return np.where(sw[:, None] > 0, sE / np.maximum(sw, 1e-30)[:, None], 0.0), sw
 
 
-@pytest.mark.parametrize('weighting', ['smooth', 'paper'])
-def test_splat_equals_gather(cornell_small, weighting):
+@pytest.mark.parametrize('weighting, kappa', [('smooth', 1.0), ('paper', 1.0), ('paper', 0.25)])
+def test_splat_equals_gather(cornell_small, weighting, kappa):
     a = 0.2
     integ = splat_integrator(accuracy=a, hemisphere_samples=64, max_radius=12,
-                             weighting=weighting)
+                             weighting=weighting, normal_weight=kappa)
     mi.render(cornell_small, integrator=integ, spp=2)
     assert len(integ.cache) > 50
     img = np.array(integ.splat(integ.cache, cornell_small))
     gb, (h, w) = centre_gbuffer(cornell_small)
-    ref, sw = gather_numpy(gb, integ.cache.to_numpy(), a, weighting == 'smooth')
+    ref, sw = gather_numpy(gb, integ.cache.to_numpy(), a, weighting == 'smooth', kappa)
     ref = ref.reshape(h, w, 3)
     assert img.shape == (h, w, 3)
     covered = sw.reshape(h, w) > 0
