@@ -122,7 +122,7 @@ def main():
     radius_px = args.accuracy * rec['R'] / pixel
 
     # silhouettes: a depth (> 10%) or normal (> 30 degrees) break around the record's pixel
-    gb = gbuffer.build(scene, sensor, None, grid, centered=True)
+    gb = gbuffer.build(scene, sensor, None, grid, centered=True, rays=True)
     W, H = grid.width, grid.height
     depth = np.where(np.array(gb.hit), np.linalg.norm(np.array(gb.p).T - np.array(gb.o).T,
                                                        axis=1), np.inf).reshape(H, W)

@@ -102,7 +102,10 @@ class GBuffer(SoA):
     (a hit, facing a reflecting side, with non-zero diffuse reflectance);
     ``footprint`` the world-space size of one pixel at the hit's depth;
     ``pos`` the film position at which the sample is accumulated; ``o``,
-    ``d`` the camera ray; ``weight`` the sensor's sampling weight; ``mat``
+    ``d`` the camera ray (``None`` unless asked for: only glossy and traced
+    lobes and ``coverage='pixel'`` read them, and they are 24 of the
+    G-buffer's 90 bytes per sample); ``weight`` the sensor's sampling
+    weight (a literal, no memory, where it is the same for every sample); ``mat``
     the glossy material whose lobe radiance records serve
     (:mod:`mi_splat.brdf`; ``NONE`` elsewhere); ``traced`` whether the
     sample's non-diffuse lobes (specular, transmission, glossy lobes the
@@ -216,13 +219,16 @@ def receives_records(si: mi.SurfaceInteraction3f, bsdf, rho) -> mi.Bool:
 
 
 def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
-          centered: bool = False, materials=None, strata=None) -> GBuffer:
+          centered: bool = False, materials=None, strata=None,
+          rays: bool | None = None) -> GBuffer:
     """Cast one camera ray per sample of ``grid`` and record what it hits.
 
     Samples are placed as :func:`camera_rays` says (``centered`` for
     ``RadianceCacheSplatIntegrator.splat``).  ``materials``
     (:class:`mi_splat.brdf.GlossyMaterials`) marks glossy samples; without
-    it no sample is glossy.
+    it no sample is glossy, and the material index is a literal.  ``rays``
+    keeps the camera rays (``o``, ``d``); by default only with glossy
+    materials, whose lobes read them.
     """
     ray, weight, pos = camera_rays(sensor, grid, strata, sampler, centered)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
@@ -230,11 +236,14 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     hit = si.is_valid()
 
     front = mi.Frame3f.cos_theta(si.wi) > 0
-    if materials is not None and materials.materials:
+    glossy = materials is not None and bool(materials.materials)
+    if glossy:
         mat, traced, whole = materials.lookup(bsdf, hit)
-        mat = dr.select(front, mat, NONE)        # radiance records serve the facing side
+        mat = mi.UInt32(dr.select(front & hit, mat, NONE))   # records serve the facing side
     else:
-        mat, traced, whole = mi.UInt32(NONE), mi.Bool(False), mi.Bool(False)
+        mat = dr.full(mi.UInt32, NONE, dr.width(hit))      # (a literal: no memory)
+        traced, whole = mi.Bool(False), mi.Bool(False)
+    rays = glossy if rays is None else rays
     rho, valid, n = record_surface(si, bsdf, hit & ~whole)
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
 
@@ -249,6 +258,7 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     return GBuffer(p=mi.Point3f(dr.select(hit, si.p, 0.0)), n=mi.Vector3f(n),
                    ng=mi.Vector3f(ng), rho=mi.Color3f(rho),
                    hit=hit, valid=valid, footprint=footprint, pos=pos,
-                   o=mi.Point3f(ray.o), d=mi.Vector3f(ray.d),
-                   weight=mi.Color3f(weight), mat=mi.UInt32(dr.select(hit, mat, NONE)),
+                   o=mi.Point3f(ray.o) if rays else None,
+                   d=mi.Vector3f(ray.d) if rays else None,
+                   weight=mi.Color3f(weight), mat=mat,
                    traced=hit & traced, whole=hit & whole).eval()

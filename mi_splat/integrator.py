@@ -202,7 +202,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             left = None if budget is None else max(0, budget - sum(
                 st['new_records'] + st['new_radiance_records'] for st in stats))
             gb, grid, layers, st = render_samples(ctx, self._kinds(ctx), self.settings, sensor,
-                                                  sampler, grid, seed, timer, left)
+                                                  sampler, grid, seed, timer, left, plain)
             bands.append(_develop(sensor.film(), grid, gb, layers, plain, alpha))
             stats.append(st)
             del gb, layers            # (a band's samples are freed before the next)

@@ -179,15 +179,16 @@ class KindRun:
 
 
 def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, grid,
-                   seed: int, timer: StageTimer, budget: int | None = None):
+                   seed: int, timer: StageTimer, budget: int | None = None,
+                   names=None):
     """Algorithm 2 over every sample of ``grid`` (the film of ``sensor``, or
     a band of it: :func:`prepare`) with ``kinds`` of record (none: no
     cached light).  Returns the G-buffer, the sample grid,
-    the per-sample layers (``rgb``, ``direct``, ``indirect``, ``glossy``,
-    ``irradiance``, ``weight``, and ``direct_rays``: the direct light's own
-    rays where they are developed apart) and the :class:`RenderStats`.
-    ``budget`` bounds the new records of all kinds together (progressive
-    frames)."""
+    the per-sample layers ``names`` (of ``rgb``, ``direct``, ``indirect``,
+    ``glossy``, ``irradiance``, ``weight``; default all), and
+    ``direct_rays``: the direct light's own rays where they are developed
+    apart) and the :class:`RenderStats`.  ``budget`` bounds the new records
+    of all kinds together (progressive frames)."""
     scene = ctx.scene
     # glossy lobes the records serve, cached or traced
     glossy = bool(kinds) and bool(ctx.materials.materials)
@@ -195,7 +196,8 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     with timer('gbuffer'):                                            # Step 1
         gb = gbuffer.build(scene, sensor, sampler, grid,
                            materials=ctx.materials if glossy else None,
-                           strata=strata(grid, seed, 1))
+                           strata=strata(grid, seed, 1),
+                           rays=glossy or settings.coverage == 'pixel')
         target = SplatTarget.of(gb, sensor, grid)
     runs = [KindRun(k, scene, target, timer, seed, settings) for k in kinds]
     if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
@@ -212,7 +214,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     with timer('traced'):
         Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, grid, glossy)
     with timer('compose'):
-        layers = _compose(gb, grid, runs, Ld, Lt)                     # Eq. (1), combine
+        layers = _compose(gb, grid, runs, Ld, Lt, names)              # Eq. (1), combine
         layers['direct_rays'] = direct_rays
         invalid = _drop_invalid(layers)
 
@@ -409,11 +411,13 @@ class _ChainRun:
         return self.kind.cache.RECORDS.concat(parts)
 
 
-def _compose(gb, grid, runs, Ld, Lt) -> dict:
+def _compose(gb, grid, runs, Ld, Lt, names=None) -> dict:
     """Each kind's normalised buffer as outgoing radiance (Eq. 1, Eq. 6 for
     irradiance, Eq. 9 for radiance records), the traced glossy lobes, and
     ``Ld``, the visible emission and direct light (already weighted);
-    per-sample layers, weighted by the sensor's sampling weight."""
+    the per-sample layers ``names`` (default all), weighted by the sensor's
+    sampling weight.  (Only those that are developed are evaluated: each
+    costs 12 bytes per sample.)"""
     out = {run.kind.name: run.kind.outgoing(run.buffer, gb, grid) for run in runs}
     diffuse, E = out.get('irradiance', (mi.Color3f(0.0), mi.Color3f(0.0)))
     glossy = out.get('radiance', (mi.Color3f(0.0), None))[0] + Lt
@@ -423,6 +427,8 @@ def _compose(gb, grid, runs, Ld, Lt) -> dict:
     layers = {'rgb': Ld + indirect * gb.weight, 'direct': Ld,
               'indirect': indirect * gb.weight, 'glossy': glossy * gb.weight,
               'irradiance': mi.Color3f(E), 'weight': mi.Float(w)}
+    if names is not None:
+        layers = {k: v for k, v in layers.items() if k == 'rgb' or k in names}
     dr.eval(*layers.values())
     return layers
 
@@ -448,7 +454,8 @@ def _drop_invalid(layers) -> int:
            f'radiance_cache_splat: {count} samples with non-finite or negative light (a BSDF, '
            'emitter or texture gives NaN or negative values); set to zero')
     for name in ('rgb', 'direct', 'indirect', 'glossy', 'irradiance'):
-        layers[name] = dr.select(bad, 0.0, layers[name])
+        if name in layers:
+            layers[name] = dr.select(bad, 0.0, layers[name])
     if rays is not None:
         layers['direct_rays'] = (dr.select(ray_bad, 0.0, rays[0]), rays[1])
     return count

@@ -21,6 +21,8 @@ class SoA:
     (element-major; ``block_shape()`` gives the block's NumPy shape).
     ``META`` names plain values shared by all elements (e.g. an HSH order),
     given to the constructor with the fields and kept by every operation.
+    A field may be ``None`` where nothing needs it (a G-buffer's camera
+    rays): the operations pass it over.
     """
 
     FIELDS: tuple = ()
@@ -48,7 +50,8 @@ class SoA:
         return {name: getattr(self, name) for name in self.META}
 
     def items(self):
-        return [(name, getattr(self, name)) for name in self.FIELDS]
+        return [(name, getattr(self, name)) for name in self.FIELDS
+                if getattr(self, name) is not None]
 
     def __len__(self) -> int:
         first = next(name for name in self.FIELDS if name not in self.BLOCKS)
@@ -66,7 +69,7 @@ class SoA:
             size = int(np.prod(self.block_shape()))
             block = dr.repeat(index, size) * size + \
                 dr.tile(dr.arange(type(index), size), dr.width(index))
-        return type(self)(**self.meta(), **{
+        return type(self)(**self.meta(), **{name: None for name in self.FIELDS}, **{
             name: dr.gather(type(v), v, block if name in self.BLOCKS else index, active)
             for name, v in self.items()})
 
