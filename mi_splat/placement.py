@@ -27,6 +27,8 @@ from .hemisphere import RecordPoints
 
 SHRINK = 0.7            # cell size factor from one pass to the next
 MIN_CELL = 0.75         # the last passes' spacing, in units of the smallest splat radius
+FLOOR_PASSES = 8        # at most so many passes at that spacing, then on to one pixel,
+FLOOR_KEEP = 0.5        # ... or sooner, once a pass there leaves over half its samples
 PRIORITY_MUL = 2654435761  # odd: idx * PRIORITY_MUL mod 2^32 is a permutation
 SEQUENTIAL_MAX_SAMPLES = 1 << 18
 
@@ -76,7 +78,11 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
     other's samples, so ``min_cell`` near the smallest splat radius
     (:data:`MIN_CELL`) spares those twins (measured in
     docs/measurements.md: a quarter fewer records at the same error, fewer
-    than the paper's sequential scan).  ``budget`` bounds the new records of all kinds
+    than the paper's sequential scan).  After :data:`FLOOR_PASSES` passes
+    there the spacing shrinks on to one pixel: where what is left is thin
+    (poles, wires) each pass at the floor covers little, and every pass has
+    a fixed cost that grows with the scene's shapes (its kernels dispatch
+    over every BSDF).  ``budget`` bounds the new records of all kinds
     together (a progressive frame); when a pass's picks exceed what is left,
     a pseudo-random subset of them is kept, so a frame's records spread over
     the image rather than filling it from the top.  ``timer(name)``, a
@@ -85,7 +91,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
     timer = timer or (lambda name: contextlib.nullcontext())
     state = [_Progress() for _ in kinds]
     passes, cell = 0, float(start_cell)
-    spent = 0
+    spent, floor, floor_passes, floor_left = 0, max(1.0, float(min_cell)), 0, None
     while True:
         work = []
         with timer('pick'):
@@ -108,13 +114,22 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
                 work.append((kind, st, chosen))
         if not work:
             break
+        left = sum(st.left for st in state)
+        if floor_left is not None and left > FLOOR_KEEP * floor_left:
+            floor = 1.0         # the last pass at the floor covered too little
+        floor_left = None
         for kind, st, chosen in work:
             records, r = kind.add(_points(gb, chosen), passes)
             st.new.append(records)
             st.made += len(records)
             st.rays += r
         passes += 1
-        cell = max(min_cell, cell * SHRINK)
+        if cell <= floor:                   # a pass at the floor
+            floor_passes += 1
+            floor_left = left
+            if floor_passes >= FLOOR_PASSES:
+                floor = 1.0
+        cell = max(floor, cell * SHRINK)
     return [PlacementResult(kind.concat(st.new), passes, st.left, st.rays)
             for kind, st in zip(kinds, state)]
 

@@ -1,0 +1,104 @@
+"""Records, time and error of radiance_cache_splat under settings one wants
+to compare, on one scene, in one run.
+
+    python benchmarks/levers.py --scene sponza_sun_sky --res 512 \
+        "accuracy=0.1" "accuracy=0.1 normal_weight=0.5" "accuracy=0.1 min_cell=1"
+
+Each configuration is a list of ``name=value`` plugin parameters
+(``min_cell=X`` sets the placement passes' last spacing,
+``mi_splat.placement.MIN_CELL``, in units of ``min_radius``).  Per
+configuration: one compiling render, then two warm renders with fresh caches
+(seeds 1 and 2); prints the records, the faster time, relMSE against the
+cached ``path`` reference and relMSE less the reference's own noise
+("net"), placement passes and the record stage's seconds.  The tables of
+docs/measurements.md ("Fewer records") come from this loop.  ``--scene
+lawn``: a ground under a sun and a sky with 1,600 thin poles (cylinders,
+one BSDF each), no reference (records, time and passes only): the case
+where records pile up along thin features and placement needs many passes.
+"""
+
+import argparse
+import ast
+import pathlib
+
+import mitsuba as mi
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def parse(config: str) -> dict:
+    out = {}
+    for item in config.split():
+        name, value = item.split('=', 1)
+        try:
+            out[name] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[name] = value
+    return out
+
+
+def lawn(res: int, poles: int = 1600):
+    """A ground plane under a sun and a sky with ``poles`` thin cylinders."""
+    import numpy as np
+    T = mi.ScalarTransform4f
+    d = {'type': 'scene',
+         'sensor': {'type': 'perspective', 'fov': 50,
+                    'to_world': T().look_at(origin=[0, -12, 6], target=[0, 0, 0], up=[0, 0, 1]),
+                    'film': {'type': 'hdrfilm', 'width': res, 'height': res,
+                             'rfilter': {'type': 'box'}}},
+         'sky': {'type': 'constant', 'radiance': {'type': 'rgb', 'value': 1.0}},
+         'sun': {'type': 'directional', 'direction': [0.3, 0.5, -1],
+                 'irradiance': {'type': 'rgb', 'value': 3.0}},
+         'ground': {'type': 'rectangle', 'to_world': T().scale(10), 'bsdf': {'type': 'diffuse'}}}
+    rng = np.random.default_rng(1)
+    for i in range(poles):
+        x, y = rng.uniform(-9, 9, 2)
+        d[f'pole{i}'] = {'type': 'cylinder', 'p0': [x, y, 0], 'p1': [x, y, 1.5],
+                         'radius': 0.02, 'bsdf': {'type': 'diffuse'}}
+    return mi.load_dict(d)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--scene', default='sponza_sun_sky')
+    p.add_argument('--res', type=int, default=512)
+    p.add_argument('--spp', type=int, default=4)
+    p.add_argument('--ref-spp', type=int, default=None,
+                   help='reference spp (default 4096 up to 512^2, else 2048)')
+    p.add_argument('configs', nargs='+')
+    args = p.parse_args()
+    mi.set_variant('llvm_ad_rgb')
+    import mi_splat  # noqa: F401
+    from mi_splat import placement
+    from mi_splat.evaluation.metrics import relmse
+    from mi_splat.evaluation.sweep import timed_render
+    from mi_splat.reference import reference
+
+    if args.scene == 'lawn':
+        ref, scene = None, lawn(args.res)
+    else:
+        scene_file = ROOT / 'scenes' / f'{args.scene}.xml'
+        ref_spp = args.ref_spp or (4096 if args.res <= 512 else 2048)
+        ref = reference(scene_file, args.res, spp=ref_spp)
+        scene = mi.load_file(str(scene_file), res=args.res)
+    default_cell = placement.MIN_CELL
+    for config in args.configs:
+        kw = parse(config)
+        placement.MIN_CELL = kw.pop('min_cell', default_cell)
+        integ = mi.load_dict({'type': 'radiance_cache_splat', **kw})
+        timed_render(scene, integ, args.spp, 0)
+        times = []
+        for seed in (1, 2):
+            integ.clear_cache()
+            img, secs = timed_render(scene, integ, args.spp, seed)
+            times.append(secs)
+        st = integ.stats
+        error = '' if ref is None else \
+            f"  relMSE {relmse(img, ref.image):.3e}  net {relmse(img, ref.image) - ref.noise():.3e}"
+        print(f"{config:50s} records {st['records']:6d}  {min(times):.2f} s{error}"
+              f"  passes {st['passes']}  record stage {st['seconds']['records']:.2f} s", flush=True)
+    placement.MIN_CELL = default_cell
+
+
+if __name__ == '__main__':
+    main()
