@@ -37,27 +37,6 @@ def parse(config: str) -> dict:
     return out
 
 
-def lawn(res: int, poles: int = 1600):
-    """A ground plane under a sun and a sky with ``poles`` thin cylinders."""
-    import numpy as np
-    T = mi.ScalarTransform4f
-    d = {'type': 'scene',
-         'sensor': {'type': 'perspective', 'fov': 50,
-                    'to_world': T().look_at(origin=[0, -12, 6], target=[0, 0, 0], up=[0, 0, 1]),
-                    'film': {'type': 'hdrfilm', 'width': res, 'height': res,
-                             'rfilter': {'type': 'box'}}},
-         'sky': {'type': 'constant', 'radiance': {'type': 'rgb', 'value': 1.0}},
-         'sun': {'type': 'directional', 'direction': [0.3, 0.5, -1],
-                 'irradiance': {'type': 'rgb', 'value': 3.0}},
-         'ground': {'type': 'rectangle', 'to_world': T().scale(10), 'bsdf': {'type': 'diffuse'}}}
-    rng = np.random.default_rng(1)
-    for i in range(poles):
-        x, y = rng.uniform(-9, 9, 2)
-        d[f'pole{i}'] = {'type': 'cylinder', 'p0': [x, y, 0], 'p1': [x, y, 1.5],
-                         'radius': 0.02, 'bsdf': {'type': 'diffuse'}}
-    return mi.load_dict(d)
-
-
 def main():
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--scene', default='sponza_sun_sky')
@@ -71,6 +50,7 @@ def main():
     import mi_splat  # noqa: F401
     from mi_splat import placement
     from mi_splat.evaluation.metrics import relmse
+    from mi_splat.evaluation.scenes import lawn
     from mi_splat.evaluation.sweep import timed_render
     from mi_splat.reference import reference
 

@@ -52,6 +52,11 @@ class RecordPoints:
     footprint: mi.Float
     R: mi.Float | None = None
 
+    def at(self, index) -> 'RecordPoints':
+        """The points ``index``."""
+        return RecordPoints(*[None if v is None else dr.gather(type(v), v, index) for v in
+                              (self.p, self.n, self.ng, self.footprint, self.R)])
+
 
 @dataclass(frozen=True)
 class RecordSettings:
@@ -63,6 +68,7 @@ class RecordSettings:
     extra_bounces: int = 0  # bounces beyond the first (max_depth - 3)
     radius: str = 'harmonic'  # how irradiance records' R_k comes from their rays
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront
+    refine: float = 0.0     # relative standard error that earns a record a second set of rays
 
 
 def chunked(points, settings, kind, compute):
@@ -73,9 +79,7 @@ def chunked(points, settings, kind, compute):
     parts, rays = [], 0
     for c, start in enumerate(range(0, K, chunk)):
         index = dr.arange(mi.UInt32, min(K, start + chunk) - start) + dr.opaque(mi.UInt32, start)
-        sub = RecordPoints(*[None if v is None else dr.gather(type(v), v, index) for v in
-                             (points.p, points.n, points.ng, points.footprint, points.R)])
-        rec, r = compute(sub, c)
+        rec, r = compute(points.at(index), c)
         parts.append(rec)
         rays += r
     return kind.concat(parts), rays

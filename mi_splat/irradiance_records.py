@@ -55,22 +55,62 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
         scene, routing, sub, settings, accuracy, seed * 7919 + c, path_integrator, lookup))
 
 
-def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator,
-                   lookup=None):
+# Of the per-record sums of _reduce_columns: those that add up over two sets
+# of rays (E, sum of 1/r, sum of L / r^2, sum of squared differences); the
+# others (the gradients) are estimates in their own right, averaged.
+ADDED = (0, 1, 2, 3, 22, 23)
+
+
+def _sums(scene, routing, points, settings, seed, path_integrator, lookup):
+    """One stratified set of hemisphere rays per record of ``points``,
+    reduced to the per-record sums of :func:`_reduce_columns`; and the rays."""
     M, N = settings.strat.M, settings.strat.N
-    S = M * N
     seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
     L, r, rays = trace(scene, routing, points, settings, seed,
                        lambda lane, cell: jitter(lane, seed_u), path_integrator, lookup=lookup)
-
     sums = _reduce_columns(points, L, r, M, N, seed_u)
     dr.eval(*sums)
-    # (E, sum 1/r, grad_r, grad_t) per record: sum the N columns of each
+    # per record: sum the N columns of each
     sums = [dr.block_sum(v, N) for v in sums]
     dr.eval(*sums)
+    return sums, rays
+
+
+def relative_error(sums, count, M):
+    """The relative standard error of a record's irradiance (luminance) from
+    its sums over ``count`` stratified rays, ``M`` rings: the variance
+    within a cell is estimated from the squared differences between
+    neighbouring cells of a column, E[(L_j - L_{j-1})^2] / 2 (which the
+    light's smooth change across the hemisphere raises only to second
+    order, unlike the variance over the whole hemisphere), and the mean of
+    ``count`` cells has 1 / count of it."""
+    lum = 0.2126 * sums[0] + 0.7152 * sums[1] + 0.0722 * sums[2]
+    mean = lum / count
+    var_cell = sums[23] / (2.0 * count * (M - 1) / M)
+    return dr.select(mean > 0, dr.sqrt(var_cell / count) / dr.maximum(mean, 1e-30), 0.0)
+
+
+def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator,
+                   lookup=None):
+    S = settings.strat.count
+    sums, rays = _sums(scene, routing, points, settings, seed, path_integrator, lookup)
+    count = dr.full(mi.Float, S, dr.width(points.p))
+    if settings.refine > 0:
+        # Records whose irradiance is noisier than ``refine`` (a small bright
+        # source seen by a few rays) get a second, independent set of rays
+        again = dr.compress(relative_error(sums, S, settings.strat.M) > settings.refine)
+        if dr.width(again):
+            more, r2 = _sums(scene, routing, points.at(again), settings,
+                             seed ^ 0x5BD1E995, path_integrator, lookup)
+            for i in range(len(sums)):
+                both = dr.gather(mi.Float, sums[i], again) + more[i]
+                dr.scatter(sums[i], both if i in ADDED else 0.5 * both, again)
+            dr.scatter(count, 2.0 * S, again)
+            dr.eval(*sums, count)
+            rays += r2
 
     # --------------------------- Record fields ---------------------------
-    E = mi.Color3f(sums[0], sums[1], sums[2]) * (dr.pi / S)
+    E = mi.Color3f(sums[0], sums[1], sums[2]) * (dr.pi / count)
     inv_r_sum = sums[3]
     if settings.radius == 'radiance':
         # sqrt(E / K), K = sum L / r^2 (luminance): the distance at which a
@@ -79,9 +119,9 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
         lum = 0.2126 * sums[0] + 0.7152 * sums[1] + 0.0722 * sums[2]
         K = sums[22]
         R = dr.select((K > 0) & (lum > 0), dr.sqrt(lum / dr.maximum(K, 1e-30)), dr.inf)
-        R = dr.select((lum <= 0) & (inv_r_sum > 0), S / inv_r_sum, R)   # (no light at all)
+        R = dr.select((lum <= 0) & (inv_r_sum > 0), count / inv_r_sum, R)   # (no light)
     else:
-        R = dr.select(inv_r_sum > 0, S / inv_r_sum, dr.inf)   # harmonic mean distance
+        R = dr.select(inv_r_sum > 0, count / inv_r_sum, dr.inf)   # harmonic mean distance
     R = clamp_radius(R, points, settings, accuracy)
     grad_r = mi.Matrix3f(*sums[4:13])
     grad_t = mi.Matrix3f(*sums[13:22])
@@ -106,9 +146,10 @@ def _reduce_columns(points, L, r, M, N, seed_u):
 
     One lane per (record, azimuth column k) walks up the column j = 0..M-1,
     so cell (j-1, k) is the previous iteration's value and only cell (j, k-1)
-    needs a gather; the sums stay in registers.  Returns 23 arrays of K * N
-    entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major, and
-    the sum of the luminance over r^2 (1).
+    needs a gather; the sums stay in registers.  Returns 24 arrays of K * N
+    entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major, the
+    sum of the luminance over r^2 (1) and of the squared luminance
+    differences between neighbouring cells of a column (1).
     """
     S = M * N
     K = dr.width(points.p)
@@ -126,6 +167,8 @@ def _reduce_columns(points, L, r, M, N, seed_u):
     E = mi.Color3f(0.0)
     inv_r = mi.Float(0.0)
     lum_r2 = mi.Float(0.0)
+    lum_dsq = mi.Float(0.0)
+    lum_prev = mi.Float(0.0)
     gr = dr.zeros(mi.Matrix3f, K * N)
     gt = dr.zeros(mi.Matrix3f, K * N)
     L_prev = mi.Color3f(0.0)
@@ -157,11 +200,13 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         gr += _outer(L_j * ((dr.pi / S) * sin_t / dr.maximum(cos_t, 1e-6)), v_phi)
         E += L_j
         inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
-        lum_r2 += (0.2126 * L_j[0] + 0.7152 * L_j[1] + 0.0722 * L_j[2]) \
-            * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
+        lum_j = 0.2126 * L_j[0] + 0.7152 * L_j[1] + 0.0722 * L_j[2]
+        lum_r2 += lum_j * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
+        lum_dsq += dr.select(j > 0, dr.square(lum_j - lum_prev), 0.0)
+        lum_prev = lum_j
         L_prev = L_j
         r_prev = r_j
         j += 1
 
     return [E[0], E[1], E[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
-        + [gt[a][b] for a in range(3) for b in range(3)] + [lum_r2]
+        + [gt[a][b] for a in range(3) for b in range(3)] + [lum_r2, lum_dsq]

@@ -78,11 +78,12 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
     other's samples, so ``min_cell`` near the smallest splat radius
     (:data:`MIN_CELL`) spares those twins (measured in
     docs/measurements.md: a quarter fewer records at the same error, fewer
-    than the paper's sequential scan).  After :data:`FLOOR_PASSES` passes
-    there the spacing shrinks on to one pixel: where what is left is thin
-    (poles, wires) each pass at the floor covers little, and every pass has
-    a fixed cost that grows with the scene's shapes (its kernels dispatch
-    over every BSDF).  ``budget`` bounds the new records of all kinds
+    than the paper's sequential scan).  The spacing shrinks on to one pixel
+    once a pass at the floor leaves over :data:`FLOOR_KEEP` of its samples
+    uncovered, or after :data:`FLOOR_PASSES` passes there: where what is
+    left is thin (poles, wires) a pass at the floor covers little, and every
+    pass has a fixed cost that grows with the scene's shapes (its kernels
+    dispatch over every BSDF).  ``budget`` bounds the new records of all kinds
     together (a progressive frame); when a pass's picks exceed what is left,
     a pseudo-random subset of them is kept, so a frame's records spread over
     the image rather than filling it from the top.  ``timer(name)``, a

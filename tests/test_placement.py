@@ -7,6 +7,7 @@ import pytest
 from conftest import cornell, splat_integrator
 from mi_splat import gbuffer, hemisphere, placement, splat
 from mi_splat.gbuffer import SampleGrid
+from mi_splat.evaluation.scenes import lawn
 from mi_splat.kinds import IrradianceKind
 from mi_splat.lights import LightRouting
 from mi_splat.pipeline import KindRun, StageTimer
@@ -50,6 +51,23 @@ def test_last_passes_keep_picks_a_splat_radius_apart(monkeypatch):
         counts[name] = integ.stats['records']
     assert counts['floored'] <= 0.9 * counts['one pixel'], counts
     assert counts['floored'] <= counts['sequential'], counts
+
+
+def test_floor_ends_where_passes_at_it_cover_little(monkeypatch):
+    """Thin poles: after the first passes what is left is slivers that a
+    pass at the floor barely dents; the floor ends at once there, so
+    placement takes hardly more passes than without it, and no more
+    records."""
+    scene = lawn(64, poles=300)
+    out = {}
+    for name, min_cell in (('floored', placement.MIN_CELL), ('one pixel', 0.25)):
+        monkeypatch.setattr(placement, 'MIN_CELL', min_cell)
+        integ = splat_integrator(accuracy=0.15, hemisphere_samples=32)
+        mi.render(scene, integrator=integ, spp=2, seed=3)
+        assert integ.stats['uncovered'] == 0
+        out[name] = (integ.stats['records'], integ.stats['passes'])
+    assert out['floored'][0] <= out['one pixel'][0], out
+    assert out['floored'][1] <= out['one pixel'][1] + 3, out
 
 
 def test_every_valid_sample_covered():
