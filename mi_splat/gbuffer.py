@@ -103,8 +103,8 @@ class GBuffer(SoA):
     ``footprint`` the world-space size of one pixel at the hit's depth;
     ``pos`` the film position at which the sample is accumulated; ``o``,
     ``d`` the camera ray (``None`` unless asked for: only glossy and traced
-    lobes and ``coverage='pixel'`` read them, and they are 24 of the
-    G-buffer's 90 bytes per sample); ``weight`` the sensor's sampling
+    lobes and ``coverage='pixel'`` read them: 24 bytes per sample, where
+    the rest takes 63); ``weight`` the sensor's sampling
     weight (a literal, no memory, where it is the same for every sample); ``mat``
     the glossy material whose lobe radiance records serve
     (:mod:`mi_splat.brdf`; ``NONE`` elsewhere); ``traced`` whether the
@@ -115,6 +115,11 @@ class GBuffer(SoA):
 
     FIELDS = ('p', 'n', 'ng', 'rho', 'hit', 'valid', 'footprint', 'pos',
               'o', 'd', 'weight', 'mat', 'traced', 'whole')
+
+    def keep(self, *names) -> 'GBuffer':
+        """The G-buffer with only the fields ``names`` (the others ``None``,
+        their memory freed once nothing else holds them)."""
+        return GBuffer(**{f: getattr(self, f) if f in names else None for f in self.FIELDS})
 
 
 def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,

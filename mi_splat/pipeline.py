@@ -37,6 +37,9 @@ from .strata import PixelStrata
 from .transport import chain_radiance
 
 
+DIRECT_LANES = 1 << 22   # camera rays of one direct-light wavefront (box filters)
+
+
 class RenderStats(TypedDict):
     """``integrator.stats``: what the last render did."""
     records: int                # irradiance records in the cache after the render
@@ -131,6 +134,11 @@ class KindRun:
         ``multibounce='cache'``."""
         return lookup(self.so_far(), self.kind.weighting)
 
+    def release(self):
+        """Free the splat buffer and the G-buffer (what the stages after
+        placement do not read); the served mask and the counters stay."""
+        self.buffer = self.target = self.seek = None
+
     def splat(self, records):
         with self.timer(self.kind.stages[1]):
             for key, value in self.kind.splat(records, self.target, self.buffer).items():
@@ -208,13 +216,22 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     placed = _place(settings, gb, grid, runs, timer, budget) if runs else []  # Steps 3, 4
     for run, result in zip(runs, placed):
         run.kind.cache.append(result.records, run.kind.accuracy)
+    with timer('compose'):
+        cached = _cached_light(gb, grid, runs, names)                 # Eq. (1) per kind
+    # The splat buffers and what only records and splats read of the
+    # G-buffer are freed before the direct light's wavefront
+    for run in runs:
+        run.release()
+    del target
+    gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole',
+                 *(('footprint',) if settings.chain_records else ()))
 
     with timer('direct'):
         Ld, direct_rays = _direct(ctx, settings, sensor, grid, seed)
     with timer('traced'):
         Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, grid, glossy)
     with timer('compose'):
-        layers = _compose(gb, grid, runs, Ld, Lt, names)              # Eq. (1), combine
+        layers = _compose(gb, cached, Ld, Lt, names)                  # combine
         layers['direct_rays'] = direct_rays
         invalid = _drop_invalid(layers)
 
@@ -308,15 +325,28 @@ def _direct(ctx, settings, sensor, grid, seed):
     ``rays`` is ``(L, positions)``."""
     D = settings.direct_supersampling
     routing = ctx.routing if settings.max_depth != 1 else LightRouting.none()
-    L, pos = direct.image_direct(ctx.scene, sensor, grid, routing, strata(grid, seed, D), D,
-                                 settings.emitter_samples, settings.bsdf_samples,
-                                 settings.hide_emitters)
-    dr.eval(L)
+
+    def rays(g):
+        L, pos = direct.image_direct(ctx.scene, sensor, g, routing, strata(g, seed, D), D,
+                                     settings.emitter_samples, settings.bsdf_samples,
+                                     settings.hide_emitters)
+        dr.eval(L)
+        return L, pos
     if D == 1:
-        return L, None
-    if sensor.film().rfilter().is_box_filter():
-        return mi.Color3f([dr.block_sum(c, D) / D for c in L]), None
-    return mi.Color3f(0.0), (L, pos)
+        return rays(grid)[0], None
+    if not sensor.film().rfilter().is_box_filter():
+        L, pos = rays(grid)
+        return mi.Color3f(0.0), (L, pos)
+    # A sample's rays reduce to their mean: cast them in bands of rows of at
+    # most DIRECT_LANES rays, so that the rays' wavefront stays bounded
+    # (the stratification is indexed over the whole film, as for bands)
+    Ld = dr.zeros(mi.Color3f, grid.count)
+    for g in grid.bands(DIRECT_LANES // D):
+        L = rays(g)[0]
+        index = dr.arange(mi.UInt32, g.count) + dr.opaque(mi.UInt32, g.first - grid.first)
+        dr.scatter(Ld, mi.Color3f([dr.block_sum(c, D) / D for c in L]), index)
+        dr.eval(Ld)
+    return Ld, None
 
 
 def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
@@ -411,22 +441,34 @@ class _ChainRun:
         return self.kind.cache.RECORDS.concat(parts)
 
 
-def _compose(gb, grid, runs, Ld, Lt, names=None) -> dict:
+def _cached_light(gb, grid, runs, names=None) -> dict:
     """Each kind's normalised buffer as outgoing radiance (Eq. 1, Eq. 6 for
-    irradiance, Eq. 9 for radiance records), the traced glossy lobes, and
-    ``Ld``, the visible emission and direct light (already weighted);
-    the per-sample layers ``names`` (default all), weighted by the sensor's
-    sampling weight.  (Only those that are developed are evaluated: each
-    costs 12 bytes per sample.)"""
+    irradiance, Eq. 9 for radiance records): ``diffuse`` and ``glossy``;
+    and, where the layers ``names`` (default all) ask for them, the
+    normalised irradiance and the weight sums."""
     out = {run.kind.name: run.kind.outgoing(run.buffer, gb, grid) for run in runs}
     diffuse, E = out.get('irradiance', (mi.Color3f(0.0), mi.Color3f(0.0)))
-    glossy = out.get('radiance', (mi.Color3f(0.0), None))[0] + Lt
-    indirect = diffuse + glossy
-    w = runs[0].buffer.w if runs and runs[0].kind.name == 'irradiance' else \
-        dr.zeros(mi.Float, grid.count)
+    cached = {'diffuse': diffuse, 'glossy': out.get('radiance', (mi.Color3f(0.0), None))[0]}
+    if names is None or 'irradiance' in names:
+        cached['irradiance'] = mi.Color3f(E)
+    if names is None or 'weight' in names:
+        cached['weight'] = mi.Float(runs[0].buffer.w) if runs and \
+            runs[0].kind.name == 'irradiance' else dr.zeros(mi.Float, grid.count)
+    dr.eval(*cached.values())
+    return cached
+
+
+def _compose(gb, cached, Ld, Lt, names=None) -> dict:
+    """The cached light (:func:`_cached_light`), the traced lobes ``Lt`` and
+    ``Ld``, the visible emission and direct light (already weighted), as the
+    per-sample layers ``names`` (default all), weighted by the sensor's
+    sampling weight.  (Only those that are developed are evaluated: each
+    costs 12 bytes per sample.)"""
+    glossy = cached['glossy'] + Lt
+    indirect = cached['diffuse'] + glossy
     layers = {'rgb': Ld + indirect * gb.weight, 'direct': Ld,
               'indirect': indirect * gb.weight, 'glossy': glossy * gb.weight,
-              'irradiance': mi.Color3f(E), 'weight': mi.Float(w)}
+              **{k: cached[k] for k in ('irradiance', 'weight') if k in cached}}
     if names is not None:
         layers = {k: v for k, v in layers.items() if k == 'rgb' or k in names}
     dr.eval(*layers.values())
