@@ -5,7 +5,9 @@
 Renders the scene at the defaults and reports: the records, how many the
 screen-space bounds on their radii clamped, the histogram of their splat
 radii in pixels, how many sit at silhouettes (a depth or normal break in
-their pixel's 3 x 3 neighbourhood) and on open surfaces; then the record
+their pixel's 3 x 3 neighbourhood) and on open surfaces, what the paper's
+rasterized hemisphere would make of R_k and how elongated elliptical
+footprints would be (:func:`hemisphere_estimates`); then the record
 count, time and error (relMSE less the reference's noise) against spp and
 against min_radius.  Writes docs/charts/<scene>_radii.png and
 benchmarks/results/records_why_<scene>_<res>.json.
