@@ -142,12 +142,18 @@ def trace(scene, routing, points, settings, seed, jitter, path_integrator, unifo
     return L, r, K * S + hits * (hit_rays(routing) + settings.extra_bounces)
 
 
+def radius_bounds(points, settings, accuracy):
+    """The bounds on R_k at ``points`` that keep the splat radius a R_k
+    within [min_radius, max_radius] pixels."""
+    scale = points.footprint / accuracy
+    return settings.min_radius * scale, settings.max_radius * scale
+
+
 def clamp_radius(R, points, settings, accuracy):
     """Clamp ``R`` so that the splat radius a R lies within [min, max] pixels
     (or the radii ``points`` fix)."""
     if points.R is not None:
         return mi.Float(points.R)
-    return dr.clip(R, settings.min_radius * points.footprint / accuracy,
-                   settings.max_radius * points.footprint / accuracy)
+    return dr.clip(R, *radius_bounds(points, settings, accuracy))
 
 

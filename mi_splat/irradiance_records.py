@@ -47,8 +47,9 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
     (hemisphere rays plus shadow rays of the hits, plus path rays of extra
     bounces as a lower bound).  ``seed`` must differ between calls that
     should be independent; ``accuracy`` bounds the radii (the splat radius
-    ``accuracy R_k`` lies within the settings' pixel bounds).  ``routing`` says which emitters the records
-    gather (default: ``LightRouting(scene)``, the plugin's ``'auto'``).
+    ``accuracy R_k`` lies within the settings' pixel bounds).  ``routing``
+    says which emitters the records gather (default: ``LightRouting(scene)``,
+    the plugin's ``'auto'``).
     """
     routing = routing or LightRouting(scene)
     return chunked(points, settings, RecordSet, lambda sub, c: _compute_chunk(

@@ -30,7 +30,7 @@ from . import direct, gbuffer, hsh, placement
 from .gbuffer import GBuffer, SampleGrid
 from .brdf import NOT_DIFFUSE
 from .gather import clamp_to_neighbours, gather, lookup
-from .hemisphere import RecordPoints, RecordSettings
+from .hemisphere import RecordPoints, RecordSettings, radius_bounds
 from .lights import LightRouting
 from .splat import SplatBuffer, SplatTarget
 from .strata import PixelStrata
@@ -170,8 +170,7 @@ class KindRun:
 
     def _bounds(self, points):
         """The screen-space bounds on the radii R_k of records at ``points``."""
-        scale = points.footprint / self.kind.accuracy
-        return self.kind.settings.min_radius * scale, self.kind.settings.max_radius * scale
+        return radius_bounds(points, self.kind.settings, self.kind.accuracy)
 
     def _clamp(self, records, points):
         """Neighbour clamping of new irradiance records' radii against every

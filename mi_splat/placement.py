@@ -61,8 +61,7 @@ class _Progress:
 def _points(gb, index) -> RecordPoints:
     """The record points of samples ``index`` of ``gb`` (a G-buffer, or any
     points with ``p``, ``n``, ``ng`` and ``footprint``)."""
-    return RecordPoints(*[dr.gather(type(v), v, index) for v in (gb.p, gb.n, gb.ng,
-                                                                  gb.footprint)])
+    return RecordPoints(gb.p, gb.n, gb.ng, gb.footprint).at(index)
 
 
 def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float,
@@ -125,7 +124,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             st.made += len(records)
             st.rays += r
         passes += 1
-        if cell <= floor:                   # a pass at the floor
+        if 1.0 < floor and cell <= floor:   # a pass at the floor
             floor_passes += 1
             floor_left = left
             if floor_passes >= FLOOR_PASSES:
