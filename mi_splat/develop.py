@@ -100,7 +100,7 @@ def develop_layers(film: mi.Film, grid, gb, layers: dict, names, alpha: bool = F
         if name == 'rgb' and alpha:
             channels.append(dr.select(gb.hit, 1.0, 0.0))
             ray_channels += [mi.Float(0.0)] if rays is not None else []
-    return develop_image(film, grid, gb.pos, channels,
+    return develop_image(film, grid, gb.positions(grid), channels,
                          (ray_channels, rays[1]) if rays is not None else None)
 
 

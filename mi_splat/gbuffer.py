@@ -101,10 +101,13 @@ class GBuffer(SoA):
     a surface; ``valid`` whether the point receives diffuse indirect light
     (a hit, facing a reflecting side, with non-zero diffuse reflectance);
     ``footprint`` the world-space size of one pixel at the hit's depth;
-    ``pos`` the film position at which the sample is accumulated; ``o``,
+    ``pos`` the film position at which the sample is accumulated (a *lean*
+    G-buffer, :func:`build`, has ``ng`` only as ``ng_oct``, its octahedral
+    code, and no ``footprint``, nor, with a box filter, ``pos``: 43 bytes
+    per sample); ``o``,
     ``d`` the camera ray (``None`` unless asked for: only glossy and traced
-    lobes and ``coverage='pixel'`` read them: 24 bytes per sample, where
-    the rest takes 63); ``weight`` the sensor's sampling
+    lobes and ``coverage='pixel'`` read them: 24 bytes per sample more);
+    ``weight`` the sensor's sampling
     weight (a literal, no memory, where it is the same for every sample); ``mat``
     the glossy material whose lobe radiance records serve
     (:mod:`mi_splat.brdf`; ``NONE`` elsewhere); ``traced`` whether the
@@ -113,8 +116,13 @@ class GBuffer(SoA):
     whole (a BSDF whose diffuse part cannot be told apart: no records).
     """
 
-    FIELDS = ('p', 'n', 'ng', 'rho', 'hit', 'valid', 'footprint', 'pos',
+    FIELDS = ('p', 'n', 'ng', 'ng_oct', 'rho', 'hit', 'valid', 'footprint', 'pos',
               'o', 'd', 'weight', 'mat', 'traced', 'whole')
+
+    def positions(self, grid: SampleGrid) -> mi.Point2f:
+        """Where the samples are accumulated on the film: ``pos``, or their
+        pixels where a lean G-buffer has none (a box filter)."""
+        return pixel_positions(grid) if self.pos is None else self.pos
 
     def keep(self, *names) -> 'GBuffer':
         """The G-buffer with only the fields ``names`` (the others ``None``,
@@ -123,9 +131,11 @@ class GBuffer(SoA):
 
 
 def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,
-                centered: bool = False, per_sample: int = 1):
+                centered: bool = False, per_sample: int = 1, index=None):
     """Camera rays of the samples of ``grid``, ``per_sample`` rays each
-    (lane ``i * per_sample + j`` is ray ``j`` of sample ``i``).
+    (lane ``i * per_sample + j`` is ray ``j`` of sample ``i``); with
+    ``index``, of those samples only (one ray each; ``strata`` made over
+    the same samples, :func:`mi_splat.pipeline.strata`), the same rays.
 
     With ``centered`` every ray leaves its pixel centre; otherwise ``strata``
     (:class:`mi_splat.strata.PixelStrata` over ``spp * per_sample`` points
@@ -134,10 +144,11 @@ def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,
     jitters it.  Returns the ray differentials, the sensor's sampling
     weights and the film positions at which the samples are accumulated
     (the pixel itself with a box filter, as Mitsuba does)."""
+    if index is not None and (strata is None or per_sample != 1) and not centered:
+        raise ValueError('camera_rays: a subset of samples needs their strata, one ray each')
     film = sensor.film()
-    lane = dr.arange(mi.UInt32, grid.count * per_sample)
-    x, y = grid.pixel_of(lane // per_sample if per_sample > 1 else lane)
-    pixel = mi.Point2f(mi.Float(x), mi.Float(y)) + mi.ScalarVector2f(grid.origin)
+    lane = dr.arange(mi.UInt32, grid.count * per_sample) if index is None else index
+    pixel = pixel_positions(grid, lane // per_sample if per_sample > 1 else lane)
     if centered:
         offset = mi.Vector2f(0.5)
     elif strata is not None:
@@ -157,6 +168,58 @@ def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,
         time=sensor.shutter_open(), sample1=0.0, sample2=sample2, sample3=aperture)
     pos = pixel if film.rfilter().is_box_filter() else pos_f
     return ray, weight, pos
+
+
+def record_points(gb: GBuffer, ray: mi.RayDifferential3f, index):
+    """The record points ``(p, n, ng, footprint)`` of samples ``index`` of a
+    lean G-buffer (:func:`build`), whose camera rays are ``ray``
+    (:func:`camera_rays` with ``index``): the normal from its octahedral
+    code, the footprint from the ray's differentials at the point's depth."""
+    p = dr.gather(mi.Point3f, gb.p, index)
+    ng = from_octahedral(dr.gather(mi.UInt32, gb.ng_oct, index))
+    return (p, dr.gather(mi.Vector3f, gb.n, index), ng,
+            pixel_footprint(ray, dr.dot(p - ray.o, ray.d)))
+
+
+def octahedral(v: mi.Vector3f) -> mi.UInt32:
+    """A unit vector in 32 bits: its octahedral map (Cigolle et al. 2014,
+    "A survey of efficient representations for independent unit vectors"),
+    16 bits per coordinate, within 1e-4 radians."""
+    a = v / (dr.abs(v.x) + dr.abs(v.y) + dr.abs(v.z))
+    sx, sy = dr.select(a.x >= 0, 1.0, -1.0), dr.select(a.y >= 0, 1.0, -1.0)
+    x = dr.select(a.z >= 0, a.x, (1.0 - dr.abs(a.y)) * sx)
+    y = dr.select(a.z >= 0, a.y, (1.0 - dr.abs(a.x)) * sy)
+    qx = mi.UInt32(dr.round(dr.clip(x * 0.5 + 0.5, 0.0, 1.0) * 65535.0))
+    qy = mi.UInt32(dr.round(dr.clip(y * 0.5 + 0.5, 0.0, 1.0) * 65535.0))
+    return qx | (qy << 16)
+
+
+def from_octahedral(code: mi.UInt32) -> mi.Vector3f:
+    """The unit vector of an :func:`octahedral` code."""
+    x = mi.Float(code & 0xFFFF) * (2.0 / 65535.0) - 1.0
+    y = mi.Float(code >> 16) * (2.0 / 65535.0) - 1.0
+    z = 1.0 - dr.abs(x) - dr.abs(y)
+    sx, sy = dr.select(x >= 0, 1.0, -1.0), dr.select(y >= 0, 1.0, -1.0)
+    x, y = dr.select(z >= 0, x, (1.0 - dr.abs(y)) * sx), dr.select(z >= 0, y, (1.0 - dr.abs(x)) * sy)
+    return dr.normalize(mi.Vector3f(x, y, z))
+
+
+def pixel_footprint(ray: mi.RayDifferential3f, t) -> mi.Float:
+    """World-space size of one pixel at depth ``t`` along ``ray``: the mean
+    distance between the ray and its one-pixel differentials there."""
+    p = ray.o + t * ray.d
+    fx = dr.norm(ray.o_x + t * ray.d_x - p)
+    fy = dr.norm(ray.o_y + t * ray.d_y - p)
+    return mi.Float(0.5 * (fx + fy))
+
+
+def pixel_positions(grid: SampleGrid, index=None) -> mi.Point2f:
+    """The film pixel (its corner) of samples ``index`` of ``grid`` (all by
+    default): where a box filter accumulates them."""
+    if index is None:
+        index = dr.arange(mi.UInt32, grid.count)
+    x, y = grid.pixel_of(index)
+    return mi.Point2f(mi.Float(x), mi.Float(y)) + mi.ScalarVector2f(grid.origin)
 
 
 ALBEDO_NODES = 8    # Gauss-Legendre nodes in cos(theta) of the diffuse albedo estimate
@@ -225,7 +288,7 @@ def receives_records(si: mi.SurfaceInteraction3f, bsdf, rho) -> mi.Bool:
 
 def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
           centered: bool = False, materials=None, strata=None,
-          rays: bool | None = None) -> GBuffer:
+          rays: bool | None = None, lean: bool = False) -> GBuffer:
     """Cast one camera ray per sample of ``grid`` and record what it hits.
 
     Samples are placed as :func:`camera_rays` says (``centered`` for
@@ -233,7 +296,11 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     (:class:`mi_splat.brdf.GlossyMaterials`) marks glossy samples; without
     it no sample is glossy, and the material index is a literal.  ``rays``
     keeps the camera rays (``o``, ``d``); by default only with glossy
-    materials, whose lobes read them.
+    materials, whose lobes read them.  ``lean`` keeps what only record
+    points read in less (``ng`` as its 32-bit octahedral code ``ng_oct``,
+    no ``footprint``: :func:`record_points` finds it at the picks), and,
+    with a box filter, no film positions (:func:`pixel_positions` gives
+    them): 20 bytes per sample fewer while placement runs.
     """
     ray, weight, pos = camera_rays(sensor, grid, strata, sampler, centered)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
@@ -251,18 +318,14 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     rays = glossy if rays is None else rays
     rho, valid, n = record_surface(si, bsdf, hit & ~whole)
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
+    footprint = pixel_footprint(ray, dr.select(hit, si.t, 0.0))
 
-    # World-space size of one pixel at the hit: distance between the ray and
-    # its one-pixel differentials at depth t
-    t = dr.select(hit, si.t, 0.0)
-    p = ray.o + t * ray.d
-    fx = dr.norm(ray.o_x + t * ray.d_x - p)
-    fy = dr.norm(ray.o_y + t * ray.d_y - p)
-    footprint = 0.5 * (fx + fy)
-
+    box = sensor.film().rfilter().is_box_filter()
     return GBuffer(p=mi.Point3f(dr.select(hit, si.p, 0.0)), n=mi.Vector3f(n),
-                   ng=mi.Vector3f(ng), rho=mi.Color3f(rho),
-                   hit=hit, valid=valid, footprint=footprint, pos=pos,
+                   ng=None if lean else mi.Vector3f(ng),
+                   ng_oct=octahedral(ng) if lean else None, rho=mi.Color3f(rho),
+                   hit=hit, valid=valid, footprint=None if lean else footprint,
+                   pos=None if lean and box else pos,
                    o=mi.Point3f(ray.o) if rays else None,
                    d=mi.Vector3f(ray.d) if rays else None,
                    weight=mi.Color3f(weight), mat=mat,

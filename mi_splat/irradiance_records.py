@@ -18,6 +18,8 @@ gradient terms in registers (:func:`_reduce_columns`).
 
 from __future__ import annotations
 
+import math
+
 import drjit as dr
 import mitsuba as mi
 
@@ -59,7 +61,7 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
 # Of the per-record sums of _reduce_columns: those that add up over two sets
 # of rays (E, sum of 1/r, sum of L / r^2, sum of squared differences); the
 # others (the gradients) are estimates in their own right, averaged.
-ADDED = (0, 1, 2, 3, 22, 23)
+ADDED = (0, 1, 2, 3, 22, 23, 24)
 
 
 def _sums(scene, routing, points, settings, seed, path_integrator, lookup):
@@ -121,6 +123,11 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
         K = sums[22]
         R = dr.select((K > 0) & (lum > 0), dr.sqrt(lum / dr.maximum(K, 1e-30)), dr.inf)
         R = dr.select((lum <= 0) & (inv_r_sum > 0), count / inv_r_sum, R)   # (no light)
+    elif settings.radius == 'hemicube':
+        # the harmonic mean over the rings a rasterized hemisphere sees
+        # (the paper's 64 x 64 hemisphere misses sin^2 theta > 0.8)
+        seen = count * (_seen_rings(settings.strat.M) / settings.strat.M)
+        R = dr.select(sums[24] > 0, seen / sums[24], dr.inf)
     else:
         R = dr.select(inv_r_sum > 0, count / inv_r_sum, dr.inf)   # harmonic mean distance
     R = clamp_radius(R, points, settings, accuracy)
@@ -140,6 +147,11 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     return records, rays
 
 
+def _seen_rings(M):
+    """The rings j with sin^2 theta <= 0.8 (a rasterized hemisphere's view)."""
+    return max(1, int(math.floor(0.8 * M + 1e-6)))
+
+
 @dr.syntax
 def _reduce_columns(points, L, r, M, N, seed_u):
     """Per-column sums of a chunk's samples: irradiance, inverse distances,
@@ -147,10 +159,11 @@ def _reduce_columns(points, L, r, M, N, seed_u):
 
     One lane per (record, azimuth column k) walks up the column j = 0..M-1,
     so cell (j-1, k) is the previous iteration's value and only cell (j, k-1)
-    needs a gather; the sums stay in registers.  Returns 24 arrays of K * N
+    needs a gather; the sums stay in registers.  Returns 25 arrays of K * N
     entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major, the
     sum of the luminance over r^2 (1) and of the squared luminance
-    differences between neighbouring cells of a column (1).
+    differences between neighbouring cells of a column (1), and the sum of
+    1/r over the rings with sin^2 theta <= 0.8 (1).
     """
     S = M * N
     K = dr.width(points.p)
@@ -170,6 +183,8 @@ def _reduce_columns(points, L, r, M, N, seed_u):
     lum_r2 = mi.Float(0.0)
     lum_dsq = mi.Float(0.0)
     lum_prev = mi.Float(0.0)
+    inv_r_seen = mi.Float(0.0)
+    seen = _seen_rings(M)
     gr = dr.zeros(mi.Matrix3f, K * N)
     gt = dr.zeros(mi.Matrix3f, K * N)
     L_prev = mi.Color3f(0.0)
@@ -201,6 +216,7 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         gr += _outer(L_j * ((dr.pi / S) * sin_t / dr.maximum(cos_t, 1e-6)), v_phi)
         E += L_j
         inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
+        inv_r_seen += dr.select(j < seen, dr.rcp(r_j), 0.0)
         lum_j = 0.2126 * L_j[0] + 0.7152 * L_j[1] + 0.0722 * L_j[2]
         lum_r2 += lum_j * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
         lum_dsq += dr.select(j > 0, dr.square(lum_j - lum_prev), 0.0)
@@ -210,4 +226,4 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         j += 1
 
     return [E[0], E[1], E[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
-        + [gt[a][b] for a in range(3) for b in range(3)] + [lum_r2, lum_dsq]
+        + [gt[a][b] for a in range(3) for b in range(3)] + [lum_r2, lum_dsq, inv_r_seen]

@@ -200,11 +200,19 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     # glossy lobes the records serve, cached or traced
     glossy = bool(kinds) and bool(ctx.materials.materials)
 
+    materials = ctx.materials if glossy else None
+    # (a lean G-buffer: record points are completed at the picks)
+    lean = bool(kinds) and not settings.chain_records
+
+    def points(index):
+        """The record points of samples ``index`` of the lean G-buffer."""
+        ray, _, _ = gbuffer.camera_rays(sensor, grid, strata(grid, seed, 1, index), index=index)
+        return RecordPoints(*gbuffer.record_points(gb, ray, index))
+
     with timer('gbuffer'):                                            # Step 1
-        gb = gbuffer.build(scene, sensor, sampler, grid,
-                           materials=ctx.materials if glossy else None,
+        gb = gbuffer.build(scene, sensor, sampler, grid, materials=materials,
                            strata=strata(grid, seed, 1),
-                           rays=glossy or settings.coverage == 'pixel')
+                           rays=glossy or settings.coverage == 'pixel', lean=lean)
         target = SplatTarget.of(gb, sensor, grid)
     runs = [KindRun(k, scene, target, timer, seed, settings) for k in kinds]
     if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
@@ -212,7 +220,8 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
             run.source = runs[0]
     for run in runs:                                                  # Step 2
         run.splat(run.kind.cache.records)
-    placed = _place(settings, gb, grid, runs, timer, budget) if runs else []  # Steps 3, 4
+    placed = _place(settings, gb, grid, runs, timer, budget,           # Steps 3, 4
+                    points if lean else None) if runs else []
     for run, result in zip(runs, placed):
         run.kind.cache.append(result.records, run.kind.accuracy)
     with timer('compose'):
@@ -263,11 +272,12 @@ def prepare(sensor, seed, spp, max_samples: int):
     return out
 
 
-def strata(grid, seed, per_sample):
+def strata(grid, seed, per_sample, index=None):
     """Stratified points over each pixel, per render seed, for ``per_sample``
     estimates per sample of ``grid`` (indexed over the whole film, so that
-    bands do not repeat each other's patterns)."""
-    lane = dr.arange(mi.UInt32, grid.count * per_sample)
+    bands do not repeat each other's patterns); with ``index``, of those
+    samples only (``per_sample`` 1)."""
+    lane = dr.arange(mi.UInt32, grid.count * per_sample) if index is None else mi.UInt32(index)
     if grid.first:
         lane += dr.opaque(mi.UInt32, grid.first * per_sample)
     return PixelStrata(lane, grid.spp * per_sample,
@@ -294,14 +304,15 @@ def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
     return (i == first) | ~v0 | across
 
 
-def _place(settings, gb, grid, runs, timer, budget=None):
+def _place(settings, gb, grid, runs, timer, budget=None, points=None):
     if settings.placement == 'parallel':
         placed = placement.place_parallel(gb, grid, runs, start_cell=settings.max_radius,
                                           max_passes=settings.max_passes, timer=timer,
                                           budget=budget, min_cell=max(
-                                              1.0, placement.MIN_CELL * settings.min_radius))
+                                              1.0, placement.MIN_CELL * settings.min_radius),
+                                          points=points)
     else:
-        placed = placement.place_sequential(gb, grid, runs)
+        placed = placement.place_sequential(gb, grid, runs, points)
     left = sum(p.uncovered for p in placed)
     if left > 0 and budget is None:
         mi.Log(mi.LogLevel.Warn,

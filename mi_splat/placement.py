@@ -66,7 +66,7 @@ def _points(gb, index) -> RecordPoints:
 
 def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float,
                    max_passes: int, timer=None, budget: int | None = None,
-                   min_cell: float = 1.0) -> list:
+                   min_cell: float = 1.0, points=None) -> list:
     """Passes of (pick well-separated uncovered samples, compute, splat), for
     every kind of record in each pass; one :class:`PlacementResult` per kind.
 
@@ -86,9 +86,12 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
     together (a progressive frame); when a pass's picks exceed what is left,
     a pseudo-random subset of them is kept, so a frame's records spread over
     the image rather than filling it from the top.  ``timer(name)``, a
-    context manager, times the picking as stage ``'pick'``.
+    context manager, times the picking as stage ``'pick'``.  ``points(index)``
+    gives the record points of samples ``index`` (default: from ``gb``'s
+    fields; a lean G-buffer, :func:`mi_splat.gbuffer.build`, has none of its own).
     """
     timer = timer or (lambda name: contextlib.nullcontext())
+    points = points or (lambda index: _points(gb, index))
     state = [_Progress() for _ in kinds]
     passes, cell = 0, float(start_cell)
     spent, floor, floor_passes, floor_left = 0, max(1.0, float(min_cell)), 0, None
@@ -119,7 +122,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             floor = 1.0         # the last pass at the floor covered too little
         floor_left = None
         for kind, st, chosen in work:
-            records, r = kind.add(_points(gb, chosen), passes)
+            records, r = kind.add(points(chosen), passes)
             st.new.append(records)
             st.made += len(records)
             st.rays += r
@@ -179,11 +182,12 @@ def pick(candidates, grid: SampleGrid, c: int, pass_index: int):
     return dr.gather(mi.UInt32, candidates, dr.compress(keep))
 
 
-def place_sequential(gb: GBuffer, grid: SampleGrid, kinds: list) -> list:
+def place_sequential(gb: GBuffer, grid: SampleGrid, kinds: list, points=None) -> list:
     """The paper's Step 3: scan the samples in order; at each sample that a
     kind must cover and no record of that kind covers yet, compute a record
     and splat it at once.  One kernel launch per record: for tests on small
-    images only."""
+    images only.  ``points`` as for :func:`place_parallel`."""
+    points = points or (lambda index: _points(gb, index))
     if grid.count > SEQUENTIAL_MAX_SAMPLES:
         raise ValueError(f'place_sequential: {grid.count} samples; the sequential '
                          f'reference is limited to {SEQUENTIAL_MAX_SAMPLES}')
@@ -196,7 +200,7 @@ def place_sequential(gb: GBuffer, grid: SampleGrid, kinds: list) -> list:
             if todo.size == 0:
                 break
             cursor += int(todo[0])
-            records, r = kind.add(_points(gb, dr.opaque(mi.UInt32, cursor, 1)), len(new))
+            records, r = kind.add(points(dr.opaque(mi.UInt32, cursor, 1)), len(new))
             new.append(records)
             rays += r
             todo_mask = np.array(kind.uncovered(), dtype=bool)

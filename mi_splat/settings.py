@@ -142,12 +142,14 @@ PARAMETERS = (
         "Smallest splat radius a R_k of a record, in pixels at the record's depth in the "
         "view that created it (screen-space clamping of R_k, Tabellion and Lamorlette "
         "2004): it bounds the record count in concave corners, where R_k tends to zero.")),
-    Param('radius', str, 'harmonic', choices=('harmonic', 'radiance'), doc=(
+    Param('radius', str, 'harmonic', choices=('harmonic', 'radiance', 'hemicube'), doc=(
         "How an irradiance record's R_k comes from its rays: ``'harmonic'``, the "
         "harmonic mean of their hit distances (Ward 1988, the paper); ``'radiance'``, "
         "sqrt(E / sum L / r^2), which weighs each hit by the light it sends (a dark "
         "occluder nearby shrinks R_k less than a bright one; equal to the harmonic-type "
-        "mean under uniform light).")),
+        "mean under uniform light); ``'hemicube'``, the harmonic mean over the rays with "
+        "sin^2 theta <= 0.8, what the paper's 64 x 64 rasterized hemisphere sees (larger R_k, "
+        "fewer records, more error: measured in docs/measurements.md).")),
     Param('neighbour_clamp', bool, False, doc=(
         "Neighbour clamping (Krivanek et al. 2006): each new irradiance record's R_k is "
         "kept below R_j + |p_k - p_j| for every record j so far, never below the "

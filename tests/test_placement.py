@@ -10,7 +10,7 @@ from mi_splat.gbuffer import SampleGrid
 from mi_splat.evaluation.scenes import lawn
 from mi_splat.kinds import IrradianceKind
 from mi_splat.lights import LightRouting
-from mi_splat.pipeline import KindRun, StageTimer
+from mi_splat.pipeline import KindRun, StageTimer, strata
 from mi_splat.records import RecordCache
 from mi_splat.settings import read
 
@@ -94,6 +94,56 @@ def test_every_valid_sample_covered():
     assert valid.mean() > 0.9
     assert np.all(np.array(fresh.w)[valid] >= 1 / a)
     np.testing.assert_allclose(np.array(fresh.w), np.array(run.buffer.w), rtol=1e-5)
+
+
+def _ortho_cornell(res, rfilter):
+    d = mi.cornell_box()
+    T = mi.ScalarTransform4f
+    d['sensor'] = {'type': 'orthographic',
+                   'to_world': T().look_at(origin=[0, 0, 3.9], target=[0, 0, 0], up=[0, 1, 0]),
+                   'film': {'type': 'hdrfilm', 'width': res, 'height': res,
+                            'rfilter': {'type': rfilter}}}
+    return mi.load_dict(d)
+
+
+@pytest.mark.parametrize('camera', ['perspective', 'orthographic gaussian'])
+def test_lean_gbuffer_gives_the_same_record_points(camera):
+    """A lean G-buffer (what placement keeps: the geometric normal as its
+    octahedral code, no footprint, no film positions with a box filter)
+    gives each pick the point, normals and footprint of the full G-buffer,
+    from the pick's camera ray cast again without the others."""
+    scene = cornell(40) if camera == 'perspective' else _ortho_cornell(40, 'gaussian')
+    sensor = scene.sensors()[0]
+    grid = SampleGrid.of(sensor.film(), 3)
+    full = gbuffer.build(scene, sensor, None, grid, strata=strata(grid, 5, 1))
+    lean = gbuffer.build(scene, sensor, None, grid, strata=strata(grid, 5, 1), lean=True)
+    assert lean.ng is None and lean.footprint is None
+    assert (lean.pos is None) == (camera == 'perspective')
+    np.testing.assert_array_equal(np.array(lean.positions(grid)), np.array(full.pos))
+    sel = np.sort(np.random.default_rng(1).choice(grid.count, 300, replace=False))
+    index = mi.UInt32(sel.astype(np.uint32))
+    ray, _, _ = gbuffer.camera_rays(sensor, grid, strata(grid, 5, 1, index), index=index)
+    p, n, ng, footprint = gbuffer.record_points(lean, ray, index)
+    np.testing.assert_array_equal(np.array(p), np.array(full.p)[:, sel])
+    np.testing.assert_array_equal(np.array(n), np.array(full.n)[:, sel])
+    hit = np.array(full.hit)[sel]
+    assert hit.mean() > 0.8
+    assert np.all(_angle(np.array(ng), np.array(full.ng)[:, sel])[hit] < 1e-4)
+    np.testing.assert_allclose(np.array(footprint)[hit], np.array(full.footprint)[sel][hit],
+                               rtol=1e-4)
+
+
+def test_octahedral_normals_within_a_tenth_of_a_milliradian():
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(3, 4000))
+    v = np.concatenate([v / np.linalg.norm(v, axis=0), np.eye(3), -np.eye(3)], axis=1)
+    back = np.array(gbuffer.from_octahedral(gbuffer.octahedral(mi.Vector3f(v))))
+    assert np.all(_angle(back, v) < 1e-4)
+
+
+def _angle(a, b):
+    """Angles between the columns of ``a`` and ``b`` (accurate when small)."""
+    return np.arctan2(np.linalg.norm(np.cross(a, b, axis=0), axis=0), np.sum(a * b, axis=0))
 
 
 def test_record_bound_is_reported():
