@@ -100,7 +100,8 @@ class GBuffer(SoA):
     towards the viewer; ``rho`` diffuse reflectance; ``hit`` whether the ray hit
     a surface; ``valid`` whether the point receives diffuse indirect light
     (a hit, facing a reflecting side, with non-zero diffuse reflectance);
-    ``footprint`` the world-space size of one pixel at the hit's depth;
+    ``footprint`` the world-space size of one pixel on the surface at the
+    hit, as the radius bounds read it (:func:`pixel_footprint`);
     ``pos`` the film position at which the sample is accumulated (a *lean*
     G-buffer, :func:`build`, has ``ng`` only as ``ng_oct``, its octahedral
     code, and no ``footprint``, nor, with a box filter, ``pos``: 43 bytes
@@ -178,7 +179,7 @@ def record_points(gb: GBuffer, ray: mi.RayDifferential3f, index):
     p = dr.gather(mi.Point3f, gb.p, index)
     ng = from_octahedral(dr.gather(mi.UInt32, gb.ng_oct, index))
     return (p, dr.gather(mi.Vector3f, gb.n, index), ng,
-            pixel_footprint(ray, dr.dot(p - ray.o, ray.d)))
+            pixel_footprint(ray, dr.dot(p - ray.o, ray.d), ng))
 
 
 def octahedral(v: mi.Vector3f) -> mi.UInt32:
@@ -204,13 +205,34 @@ def from_octahedral(code: mi.UInt32) -> mi.Vector3f:
     return dr.normalize(mi.Vector3f(x, y, z))
 
 
-def pixel_footprint(ray: mi.RayDifferential3f, t) -> mi.Float:
-    """World-space size of one pixel at depth ``t`` along ``ray``: the mean
-    distance between the ray and its one-pixel differentials there."""
+# The smallest cosine of the view angle at which the radius bounds follow
+# the surface's foreshortening (60 degrees; docs/measurements.md, "Bounds
+# on the projected disc")
+GRAZING_COS = 0.5
+
+
+def pixel_footprint(ray: mi.RayDifferential3f, t, ng) -> mi.Float:
+    """The world-space size on the surface of one pixel, as the radius
+    bounds read it, at depth ``t`` along ``ray`` on a surface of normal
+    ``ng``: the mean distance between the ray and its one-pixel
+    differentials there, over the cosine of the view angle (at least
+    :data:`GRAZING_COS`).  A record's disc of radius R on a surface seen at
+    angle theta projects to an ellipse whose minor axis is R cos(theta):
+    with this footprint the screen-space minimum (``min_radius`` pixels,
+    Tabellion and Lamorlette 2004) holds along that axis too, instead of
+    leaving records seen at an angle slivers a pixel wide, each covering
+    few samples, as many records as a silhouette has pixels."""
     p = ray.o + t * ray.d
     fx = dr.norm(ray.o_x + t * ray.d_x - p)
     fy = dr.norm(ray.o_y + t * ray.d_y - p)
-    return mi.Float(0.5 * (fx + fy))
+    return foreshortened(0.5 * (fx + fy), ng, ray.d)
+
+
+def foreshortened(size, ng, d, inverse: bool = False) -> mi.Float:
+    """``size`` over the cosine between ``ng`` and the view direction ``d``
+    (at least :data:`GRAZING_COS`); times it with ``inverse``."""
+    cos = dr.maximum(dr.abs(dr.dot(ng, d)), GRAZING_COS)
+    return mi.Float(size * cos if inverse else size / cos)
 
 
 def pixel_positions(grid: SampleGrid, index=None) -> mi.Point2f:
@@ -318,7 +340,7 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     rays = glossy if rays is None else rays
     rho, valid, n = record_surface(si, bsdf, hit & ~whole)
     ng = dr.select(dr.dot(si.n, ray.d) < 0, si.n, -si.n)
-    footprint = pixel_footprint(ray, dr.select(hit, si.t, 0.0))
+    footprint = pixel_footprint(ray, dr.select(hit, si.t, 0.0), ng)
 
     box = sensor.film().rfilter().is_box_filter()
     return GBuffer(p=mi.Point3f(dr.select(hit, si.p, 0.0)), n=mi.Vector3f(n),

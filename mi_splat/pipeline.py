@@ -232,7 +232,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
         run.release()
     del target
     gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole',
-                 *(('footprint',) if settings.chain_records else ()))
+                 *(('footprint', 'ng') if settings.chain_records else ()))
 
     with timer('direct'):
         Ld, direct_rays = _direct(ctx, settings, sensor, grid, seed)
@@ -411,9 +411,12 @@ def _chain_records(ctx, settings, kind, sampler, gb, grid) -> int:
     x = scene.ray_intersect(ray2, active)
     _, served, n = gbuffer.record_surface(x, x.bsdf(), active & x.is_valid())
     ng = mi.Vector3f(dr.select(dr.dot(x.n, ray2.d) < 0, x.n, -x.n))
-    # one pixel at the chain's length (a planar mirror's image of it)
+    # one pixel at the chain's length (a planar mirror's image of it), on
+    # the surface the chain reaches (gbuffer.pixel_footprint)
     t1 = dr.maximum(si.t, 1e-6)
-    footprint = mi.Float(gb.footprint * (t1 + dr.select(served, x.t, 0.0)) / t1)
+    pixel = gbuffer.foreshortened(gb.footprint, gb.ng, gb.d, inverse=True)
+    footprint = gbuffer.foreshortened(pixel * (t1 + dr.select(served, x.t, 0.0)) / t1,
+                                      ng, ray2.d)
     points = RecordPoints(mi.Point3f(x.p), n, ng, footprint)
     dr.eval(points.p, n, ng, footprint, served)
     run = _ChainRun(kind, scene, points, served, settings.max_records)

@@ -141,7 +141,10 @@ PARAMETERS = (
     Param('min_radius', float, 4.0, lo=0.0, lo_open=True, doc=(
         "Smallest splat radius a R_k of a record, in pixels at the record's depth in the "
         "view that created it (screen-space clamping of R_k, Tabellion and Lamorlette "
-        "2004): it bounds the record count in concave corners, where R_k tends to zero.")),
+        "2004): it bounds the record count in concave corners, where R_k tends to zero. "
+        "It holds along the short axis of the record's projected disc too, for surfaces "
+        "seen at up to 60 degrees from the view (``mi_splat.gbuffer.GRAZING_COS``), so "
+        "that records seen at an angle are not slivers.")),
     Param('radius', str, 'harmonic', choices=('harmonic', 'radiance', 'hemicube'), doc=(
         "How an irradiance record's R_k comes from its rays: ``'harmonic'``, the "
         "harmonic mean of their hit distances (Ward 1988, the paper); ``'radiance'``, "

@@ -4,7 +4,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import cornell, splat_integrator
+from conftest import SCENES, centre_camera, cornell, splat_integrator
 from mi_splat import gbuffer, hemisphere, placement, splat
 from mi_splat.gbuffer import SampleGrid
 from mi_splat.evaluation.scenes import lawn
@@ -37,8 +37,10 @@ def test_last_passes_keep_picks_a_splat_radius_apart(monkeypatch):
     """Picks of one pass are computed blind to each other: with the passes'
     spacing floored near the smallest splat radius (placement.MIN_CELL)
     there are fewer twin records than with a one-pixel floor, and no more
-    than the sequential scan makes, every sample still covered."""
-    scene = cornell(64)
+    than the sequential scan makes, every sample still covered (on the
+    sun-and-sky Sponza, whose columns and arches leave slivers to the last
+    passes; 810, 948 and 864 records when written)."""
+    scene = mi.load_file(str(SCENES / 'sponza_sun_sky.xml'), res=80)
     counts = {}
     for name, mode, min_cell in (('floored', 'parallel', placement.MIN_CELL),
                                  ('one pixel', 'parallel', 0.25),
@@ -131,6 +133,28 @@ def test_lean_gbuffer_gives_the_same_record_points(camera):
     assert np.all(_angle(np.array(ng), np.array(full.ng)[:, sel])[hit] < 1e-4)
     np.testing.assert_allclose(np.array(footprint)[hit], np.array(full.footprint)[sel][hit],
                                rtol=1e-4)
+
+
+def test_footprint_follows_the_surface_foreshortening():
+    """The radius bounds' pixel footprint on a plane tilted against the view,
+    at the image centre (the same depth): the pixel's size there (about 2 t
+    tan(fov/2) / width) over the cosine of the view angle, that cosine at
+    least gbuffer.GRAZING_COS (a factor of 2 at most)."""
+    res = 33
+    centre = (res // 2) * res + res // 2
+    sizes = {}
+    for tilt in (0, 45, 70):
+        scene = mi.load_dict({'type': 'scene', 'sensor': centre_camera(res), 'plane': {
+            'type': 'rectangle', 'to_world': mi.ScalarTransform4f().translate([0, 0, 2])
+            .rotate([1, 0, 0], 180 + tilt).scale(3)}})
+        sensor = scene.sensors()[0]
+        grid = SampleGrid.centres(sensor.film())
+        gb = gbuffer.build(scene, sensor, None, grid, centered=True)
+        assert float(np.array(gb.p)[2, centre]) == pytest.approx(2.0, rel=1e-5)
+        sizes[tilt] = float(np.array(gb.footprint)[centre])
+    assert sizes[0] == pytest.approx(2 * 2 * np.tan(np.radians(30)) / res, rel=0.01)
+    assert sizes[45] / sizes[0] == pytest.approx(2 ** 0.5, rel=1e-4)
+    assert sizes[70] / sizes[0] == pytest.approx(1 / gbuffer.GRAZING_COS, rel=1e-4)
 
 
 def test_octahedral_normals_within_a_tenth_of_a_milliradian():
