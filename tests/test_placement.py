@@ -108,19 +108,23 @@ def _ortho_cornell(res, rfilter):
     return mi.load_dict(d)
 
 
-@pytest.mark.parametrize('camera', ['perspective', 'orthographic gaussian'])
+@pytest.mark.parametrize('camera', ['perspective', 'perspective, second band',
+                                    'orthographic gaussian'])
 def test_lean_gbuffer_gives_the_same_record_points(camera):
     """A lean G-buffer (what placement keeps: the geometric normal as its
     octahedral code, no footprint, no film positions with a box filter)
     gives each pick the point, normals and footprint of the full G-buffer,
-    from the pick's camera ray cast again without the others."""
-    scene = cornell(40) if camera == 'perspective' else _ortho_cornell(40, 'gaussian')
+    from the pick's camera ray generated again without the others."""
+    scene = _ortho_cornell(40, 'gaussian') if 'orthographic' in camera else cornell(40)
     sensor = scene.sensors()[0]
     grid = SampleGrid.of(sensor.film(), 3)
+    if 'band' in camera:
+        grid = grid.bands(grid.count // 2)[1]
+        assert grid.first > 0
     full = gbuffer.build(scene, sensor, None, grid, strata=strata(grid, 5, 1))
     lean = gbuffer.build(scene, sensor, None, grid, strata=strata(grid, 5, 1), lean=True)
     assert lean.ng is None and lean.footprint is None
-    assert (lean.pos is None) == (camera == 'perspective')
+    assert (lean.pos is None) == ('perspective' in camera)
     np.testing.assert_array_equal(np.array(lean.positions(grid)), np.array(full.pos))
     sel = np.sort(np.random.default_rng(1).choice(grid.count, 300, replace=False))
     index = mi.UInt32(sel.astype(np.uint32))
