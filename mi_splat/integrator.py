@@ -358,13 +358,13 @@ _develop = develop.develop_layers
 _to_film = develop.to_film
 
 
-BYTES_PER_SAMPLE = 300    # per sample of a band while it renders (measured peaks: 96-168)
+BYTES_PER_SAMPLE = 300    # per sample of a band while it renders (measured peaks: 80-148)
 
 
 def _check_memory(sensor, spp, band_samples, names, alpha):
     """Refuse, before anything runs, a render that cannot fit in memory: a
     band's samples (BYTES_PER_SAMPLE each; a 3840 x 2160 x 4 spp render in 8
-    bands peaks at 1.09 GB, benchmarks/memory.py) and the film's pixels, held three times over
+    bands peaks at 1.00 GB, benchmarks/memory.py) and the film's pixels, held three times over
     (the developed image, the film's block, the result), against the
     machine's memory (LLVM backend; other backends are not checked)."""
     if not mi.variant().startswith('llvm'):
