@@ -63,6 +63,14 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
 # others (the gradients) are estimates in their own right, averaged.
 ADDED = (0, 1, 2, 3, 22, 23, 24)
 
+# |grad_t E| R_k <= GRADIENT_LIMIT E: a record's translational extrapolation
+# changes it by at most GRADIENT_LIMIT a within its reach.  Without a limit
+# the noisy gradients near contacts extrapolate records below zero (the
+# sun-and-sky Sponza's net relMSE 2.4x); 2 rather than 1 lowers the net relMSE
+# by 3-4% on both Sponzas and Sibenik over four seeds and keeps the Cornell
+# boxes' (docs/measurements.md, "The gradient limit").
+GRADIENT_LIMIT = 2.0
+
 
 def _sums(scene, routing, points, settings, seed, path_integrator, lookup):
     """One stratified set of hemisphere rays per record of ``points``,
@@ -133,12 +141,13 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     R = clamp_radius(R, points, settings, accuracy)
     grad_r = mi.Matrix3f(*sums[4:13])
     grad_t = mi.Matrix3f(*sums[13:22])
-    # Limit the translational gradient: |grad_t,c| R <= E_c, so that Eq. (8)
-    # changes a record by at most a fraction a of its value inside its sphere
+    # Limit the translational gradient: |grad_t,c| R <= GRADIENT_LIMIT E_c,
+    # so that Eq. (8) changes a record by at most a fraction
+    # GRADIENT_LIMIT a of its value within its reach a R_k (Eq. 3)
     rows = []
     for c in range(3):
         g = mi.Vector3f(grad_t[c][0], grad_t[c][1], grad_t[c][2])
-        scale = dr.minimum(1.0, E[c] / dr.maximum(dr.norm(g) * R, 1e-20))
+        scale = dr.minimum(1.0, GRADIENT_LIMIT * E[c] / dr.maximum(dr.norm(g) * R, 1e-20))
         rows += [g.x * scale, g.y * scale, g.z * scale]
     grad_t = mi.Matrix3f(*rows)
 

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import cornell, splat_integrator
 from mi_splat.hemisphere import RecordPoints, RecordSettings, Stratification
-from mi_splat.irradiance_records import compute_records
+from mi_splat.irradiance_records import GRADIENT_LIMIT, compute_records
 from mi_splat.radiance_records import compute_radiance_records
 
 T = mi.ScalarTransform4f
@@ -31,7 +31,7 @@ def wall_scene():
 
 
 # Screen-space clamping is neutralised (footprint 1, a = 1) except for a
-# maximum R of 0.3, which keeps the gradient limit |grad_t| R <= E inactive.
+# maximum R of 0.3, which keeps the gradient limit |grad_t| R <= 2 E inactive.
 SETTINGS = RecordSettings(Stratification(64, 128), min_radius=1e-6, max_radius=0.3)
 
 
@@ -95,14 +95,18 @@ def test_radiance_gradients_match_finite_differences(wall_scene):
 
 
 def test_gradient_limit():
-    """|grad_t,c| R <= E_c for every record (Eq. 8 stays within a fraction a)."""
+    """|grad_t,c| R <= GRADIENT_LIMIT E_c for every record (Eq. 8 changes a
+    record by at most GRADIENT_LIMIT a within its reach), and the limit binds
+    at some records (the Cornell box's corners)."""
     integ = splat_integrator(accuracy=0.2, hemisphere_samples=128, min_radius=2,
                              max_radius=10)
     scene = cornell(48)
     mi.render(scene, integrator=integ, spp=1)
     rec = integ.cache.to_numpy()
     lhs = np.linalg.norm(rec['grad_t'], axis=2) * rec['R'][:, None]
-    assert np.all(lhs <= rec['E'] * (1 + 1e-4) + 1e-7)
+    bound = GRADIENT_LIMIT * rec['E']
+    assert np.all(lhs <= bound * (1 + 1e-4) + 1e-7)
+    assert np.any((lhs >= bound * 0.999) & (rec['E'] > 0))
     assert np.all(np.isfinite(rec['R'])) and np.all(rec['R'] > 0)
 
 
