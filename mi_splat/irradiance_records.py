@@ -87,6 +87,11 @@ def _sums(scene, routing, points, settings, seed, path_integrator, lookup):
     return sums, rays
 
 
+def _luminance(r, g, b):
+    """Rec. 709 luminance of (sums of) RGB values."""
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+
 def relative_error(sums, count, M):
     """The relative standard error of a record's irradiance (luminance) from
     its sums over ``count`` stratified rays, ``M`` rings: the variance
@@ -95,7 +100,7 @@ def relative_error(sums, count, M):
     light's smooth change across the hemisphere raises only to second
     order, unlike the variance over the whole hemisphere), and the mean of
     ``count`` cells has 1 / count of it."""
-    lum = 0.2126 * sums[0] + 0.7152 * sums[1] + 0.0722 * sums[2]
+    lum = _luminance(sums[0], sums[1], sums[2])
     mean = lum / count
     var_cell = sums[23] / (2.0 * count * (M - 1) / M)
     return dr.select(mean > 0, dr.sqrt(var_cell / count) / dr.maximum(mean, 1e-30), 0.0)
@@ -127,7 +132,7 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
         # sqrt(E / K), K = sum L / r^2 (luminance): the distance at which a
         # change of the irradiance reaches its own size, from the light the
         # nearby surfaces actually send; the harmonic mean for uniform light
-        lum = 0.2126 * sums[0] + 0.7152 * sums[1] + 0.0722 * sums[2]
+        lum = _luminance(sums[0], sums[1], sums[2])
         K = sums[22]
         R = dr.select((K > 0) & (lum > 0), dr.sqrt(lum / dr.maximum(K, 1e-30)), dr.inf)
         R = dr.select((lum <= 0) & (inv_r_sum > 0), count / inv_r_sum, R)   # (no light)
@@ -226,7 +231,7 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         E += L_j
         inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
         inv_r_seen += dr.select(j < seen, dr.rcp(r_j), 0.0)
-        lum_j = 0.2126 * L_j[0] + 0.7152 * L_j[1] + 0.0722 * L_j[2]
+        lum_j = _luminance(L_j[0], L_j[1], L_j[2])
         lum_r2 += lum_j * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
         lum_dsq += dr.select(j > 0, dr.square(lum_j - lum_prev), 0.0)
         lum_prev = lum_j
