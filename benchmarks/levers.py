@@ -6,7 +6,9 @@ to compare, on one scene, in one run.
 
 Each configuration is a list of ``name=value`` plugin parameters
 (``min_cell=X`` sets the placement passes' last spacing,
-``mi_splat.placement.MIN_CELL``, in units of ``min_radius``).  Per
+``mi_splat.placement.MIN_CELL``, in units of ``min_radius``; a dotted name,
+``module.NAME=X``, sets constant ``NAME`` of ``mi_splat.module`` for that
+configuration).  Per
 configuration: one compiling render, then two warm renders with fresh caches
 (seeds 1 and 2); prints the records, the faster time, relMSE against the
 cached ``path`` reference and relMSE less the reference's own noise
@@ -47,6 +49,8 @@ def main():
     p.add_argument('configs', nargs='+')
     args = p.parse_args()
     mi.set_variant('llvm_ad_rgb')
+    import importlib
+
     import mi_splat  # noqa: F401
     from mi_splat import placement
     from mi_splat.evaluation.metrics import relmse
@@ -65,6 +69,12 @@ def main():
     for config in args.configs:
         kw = parse(config)
         placement.MIN_CELL = kw.pop('min_cell', default_cell)
+        saved = []
+        for name in [k for k in kw if '.' in k]:
+            module, attr = name.rsplit('.', 1)
+            module = importlib.import_module(f'mi_splat.{module}')
+            saved.append((module, attr, getattr(module, attr)))
+            setattr(module, attr, kw.pop(name))
         integ = mi.load_dict({'type': 'radiance_cache_splat', **kw})
         timed_render(scene, integ, args.spp, 0)
         times = []
@@ -76,7 +86,10 @@ def main():
         error = '' if ref is None else \
             f"  relMSE {relmse(img, ref.image):.3e}  net {relmse(img, ref.image) - ref.noise():.3e}"
         print(f"{config:50s} records {st['records']:6d}  {min(times):.2f} s{error}"
-              f"  passes {st['passes']}  record stage {st['seconds']['records']:.2f} s", flush=True)
+              f"  passes {st['passes']}  record stage {st['seconds']['records']:.2f} s"
+              f"  direct {st['seconds']['direct']:.2f} s", flush=True)
+        for module, attr, value in saved:
+            setattr(module, attr, value)
     placement.MIN_CELL = default_cell
 
 

@@ -43,13 +43,19 @@ def channel_names(name: str) -> list:
     return [f'{name}.{c}' for c in 'RGB'] if LAYERS[name] == 3 else [name]
 
 
-def _block_mean(film: mi.Film, grid, pos: mi.Point2f, channels: list) -> mi.TensorXf:
+def _block_mean(film: mi.Film, grid, pos: mi.Point2f, channels: list,
+                weight=None) -> mi.TensorXf:
     """``channels`` accumulated at ``pos`` with the film's filter and divided
-    by the filter weights: an (H, W, C) tensor of the grid's window."""
+    by the filter weights: an (H, W, C) tensor of the grid's window.  With
+    ``weight``, each entry's filter weight is scaled by it (entries that
+    sample a region more densely weigh less)."""
     offset, size = grid.window
     block = mi.ImageBlock(mi.ScalarVector2u(size), mi.ScalarPoint2i(offset), len(channels) + 1,
                           film.rfilter())
-    block.put(pos, channels + [mi.Float(1.0)])
+    if weight is None:
+        block.put(pos, channels + [mi.Float(1.0)])
+    else:
+        block.put(pos, [c * weight for c in channels] + [mi.Float(weight)])
     t = block.tensor()
     C = len(channels)
     w = t[..., C]
@@ -70,15 +76,16 @@ def develop_image(film: mi.Film, grid, pos: mi.Point2f, channels: list,
                   rays=None) -> mi.TensorXf:
     """The normalised (H, W, C) image of per-sample ``channels`` (Floats, one
     entry per sample of ``grid``, accumulated at ``pos``), plus, when given,
-    ``rays = (ray_channels, ray_pos)``: values along separate camera rays
-    (the same C channels), developed on their own weights and added."""
+    ``rays = (ray_channels, ray_pos, ray_weight)``: values along separate
+    camera rays (the same C channels), developed on their own weights (times
+    ``ray_weight`` where not None) and added."""
     w, h = grid.window[1]
     box = film.rfilter().is_box_filter() and (grid.width, grid.height) == (w, h)
     if box and rays is None:
         return _pixel_mean(grid, channels)
     image = _block_mean(film, grid, pos, channels)
     if rays is not None:
-        image += _block_mean(film, grid, rays[1], rays[0])
+        image += _block_mean(film, grid, rays[1], rays[0], rays[2])
     return image
 
 
@@ -101,7 +108,7 @@ def develop_layers(film: mi.Film, grid, gb, layers: dict, names, alpha: bool = F
             channels.append(dr.select(gb.hit, 1.0, 0.0))
             ray_channels += [mi.Float(0.0)] if rays is not None else []
     return develop_image(film, grid, gb.positions(grid), channels,
-                         (ray_channels, rays[1]) if rays is not None else None)
+                         (ray_channels,) + tuple(rays[1:]) if rays is not None else None)
 
 
 def with_records(image, names, alpha: bool, records: np.ndarray) -> mi.TensorXf:

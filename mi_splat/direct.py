@@ -113,13 +113,14 @@ def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
 
 def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting,
                  strata: PixelStrata, rays_per_sample: int, emitter_samples: int,
-                 bsdf_samples: int, hide_emitters: bool) -> mi.Spectrum:
+                 bsdf_samples: int, hide_emitters: bool, index=None) -> mi.Spectrum:
     """Visible emission and direct light along ``rays_per_sample`` camera
     rays of its own per sample of ``grid`` (``strata``: a
     :class:`PixelStrata` over ``spp * rays_per_sample`` points per pixel),
     times the sensor's weight, and the rays' film positions: the direct
     light, where an image's contrast is (shadow edges, lights seen
     directly), anti-aliases on more samples than the cached light needs.
+    With ``index`` (one ray each), of those samples of ``grid`` only.
 
     Exact delta lights and the sampled emitters are estimated for every
     lobe.  The cached emitters' light is left to the records, and, on the
@@ -127,7 +128,8 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     for the cache), to the traced lobes (:func:`traced_lobes`), whose rays
     count the cached emission they find.
     """
-    ray, weight, pos = gbuffer.camera_rays(sensor, grid, strata, per_sample=rays_per_sample)
+    ray, weight, pos = gbuffer.camera_rays(sensor, grid, strata, per_sample=rays_per_sample,
+                                           index=index)
     si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
     active = si.is_valid()
     bsdf = si.bsdf(ray)
@@ -193,6 +195,30 @@ def direct_rays(routing: LightRouting, rays_per_sample: int, emitter_samples: in
     if routing.sampled:
         n += emitter_samples + (bsdf_samples if routing.sampled.hittable else 0)
     return n * rays_per_sample
+
+
+# ----------------------------------------------------------------------------
+#                       Adaptive sampling of the image
+# ----------------------------------------------------------------------------
+
+# A refined pixel gets this many times its rays (the direct light)
+REFINE_FACTOR = 4
+
+# eps of the relative error (img - ref)^2 / (ref^2 + eps) that scores renders
+# (mi_splat.evaluation.metrics.relmse)
+REFINE_EPS = 1e-2
+
+
+def noisy_pixels(total, total_sq, n: int, bound: float) -> mi.Bool:
+    """The pixels whose mean of ``n`` estimates (per pixel: their sum
+    ``total`` and sum of squares ``total_sq``, luminance) has a relative
+    variance above ``bound``: Var / (n (mean^2 + eps)), the squared relative
+    error that the pixel's estimates leave, estimated from themselves.  With
+    exact point lights these are the pixels across shadow edges and
+    silhouettes, where the rays of one pixel see different light."""
+    mean = total / n
+    var = dr.maximum(total_sq - total * mean, 0.0) / (n - 1)
+    return var > bound * n * (dr.square(mean) + REFINE_EPS)
 
 
 @dr.syntax

@@ -58,6 +58,7 @@ class RenderStats(TypedDict):
     harmonics: dict             # glossy materials, HSH order, coefficients, pair counts
     seconds: dict               # per stage (StageTimer.STAGES) and 'total'
     invalid_samples: int        # samples (and direct-light rays) with NaN or negative light
+    direct_refined: int         # pixels whose direct light got more rays (direct_refine)
     bands: int                  # bands of rows the film was rendered in (band_samples)
     clamped: dict               # per kind: new records whose radius hit the 'min' or 'max' bound
 
@@ -235,7 +236,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
                  *(('footprint', 'ng') if settings.chain_records else ()))
 
     with timer('direct'):
-        Ld, direct_rays = _direct(ctx, settings, sensor, grid, seed)
+        Ld, direct_rays, refined = _direct(ctx, settings, sensor, grid, seed)
     with timer('traced'):
         Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, grid, glossy)
     with timer('compose'):
@@ -245,6 +246,9 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
 
     stats = _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy)
     stats['invalid_samples'] = invalid
+    stats['direct_refined'] = refined
+    stats['rays'] += refined * grid.spp * settings.direct_supersampling * \
+        (direct.REFINE_FACTOR - 1) * (rays_per_direct(ctx, settings) // settings.direct_supersampling)
     return gb, grid, layers, stats
 
 
@@ -280,8 +284,7 @@ def strata(grid, seed, per_sample, index=None):
     lane = dr.arange(mi.UInt32, grid.count * per_sample) if index is None else mi.UInt32(index)
     if grid.first:
         lane += dr.opaque(mi.UInt32, grid.first * per_sample)
-    return PixelStrata(lane, grid.spp * per_sample,
-                       (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF)
+    return PixelStrata(lane, grid.spp * per_sample, _strata_seed(seed))
 
 
 def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
@@ -322,41 +325,131 @@ def _place(settings, gb, grid, runs, timer, budget=None, points=None):
     return placed
 
 
+def _strata_seed(seed) -> int:
+    return (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF
+
+
 def _direct(ctx, settings, sensor, grid, seed):
     """Visible emission and direct light (times the sensor's weight), each
     emitter by its route, on ``direct_supersampling`` camera rays per
     sample; sub-pixel positions and light samples stratified across each
-    pixel's samples.
+    pixel's samples; then ``direct.REFINE_FACTOR`` times as many rays in the
+    pixels whose rays disagree (``direct_refine``, :func:`direct.noisy_pixels`).
 
-    Returns ``(Ld, rays)``.  With a box filter (or one ray per sample) a
-    sample's rays lie in its own pixel, and their mean ``Ld`` joins the
-    sample; ``rays`` is None.  With other filters each ray is developed at
-    its own film position (:mod:`mi_splat.develop`): ``Ld`` is zero and
-    ``rays`` is ``(L, positions)``."""
+    Returns ``(Ld, rays, refined)``.  With a box filter (or one ray per
+    sample, unrefined) a sample's rays lie in its own pixel, and their mean
+    ``Ld`` joins the sample; ``rays`` is None.  With other filters each ray
+    is developed at its own film position (:mod:`mi_splat.develop`): ``Ld``
+    is zero and ``rays`` is ``(L, positions, weights)``.  ``refined``
+    counts the refined pixels."""
     D = settings.direct_supersampling
     routing = ctx.routing if settings.max_depth != 1 else LightRouting.none()
+    # the bound on a pixel's relative variance (0: no refinement; a single
+    # ray per pixel has no variance to estimate)
+    bound = settings.direct_refine if D * grid.spp > 1 else 0.0
 
-    def rays(g):
-        L, pos = direct.image_direct(ctx.scene, sensor, g, routing, strata(g, seed, D), D,
-                                     settings.emitter_samples, settings.bsdf_samples,
-                                     settings.hide_emitters)
+    def rays(g, points=None, index=None):
+        L, pos = direct.image_direct(ctx.scene, sensor, g, routing,
+                                     strata(g, seed, D) if points is None else points,
+                                     D if points is None else 1, settings.emitter_samples,
+                                     settings.bsdf_samples, settings.hide_emitters, index)
         dr.eval(L)
         return L, pos
-    if D == 1:
-        return rays(grid)[0], None
+    if D == 1 and not bound:
+        return rays(grid)[0], None, 0
     if not sensor.film().rfilter().is_box_filter():
-        L, pos = rays(grid)
-        return mi.Color3f(0.0), (L, pos)
-    # A sample's rays reduce to their mean: cast them in bands of rows of at
-    # most DIRECT_LANES rays, so that the rays' wavefront stays bounded
-    # (the stratification is indexed over the whole film, as for bands)
+        return (mi.Color3f(0.0),) + _direct_filtered(rays, grid, seed, D, bound)
+    return _direct_box(rays, grid, seed, D, bound)
+
+
+def _direct_filtered(rays, grid, seed, D, bound):
+    """The direct light's rays each at its own film position, for filters
+    other than the box: ``((L, positions, weights), refined)``.  A refined
+    pixel holds F times the rays, so each of them weighs 1/F: the filter's
+    weighted mean does not lean towards refined pixels."""
+    L, pos = rays(grid)
+    n = D * grid.spp
+    picked, noisy = None, None
+    if bound:
+        lum = mi.luminance(L)
+        noisy = direct.noisy_pixels(dr.block_sum(lum, n), dr.block_sum(lum * lum, n), n, bound)
+        picked = dr.compress(noisy)
+    if picked is None or not dr.width(picked):
+        return (L, pos, None), 0
+    F = direct.REFINE_FACTOR
+    w = dr.select(dr.gather(mi.Bool, noisy, dr.arange(mi.UInt32, dr.width(L)) // n), 1.0 / F, 1.0)
+    parts = [(L, pos, w)] + [(Le, pe, dr.full(mi.Float, 1.0 / F, dr.width(Le)))
+                             for _, Le, pe in _extra_direct(rays, grid, seed, D, picked)]
+    return tuple(_concat([part[i] for part in parts]) for i in range(3)), dr.width(picked)
+
+
+def _direct_box(rays, grid, seed, D, bound):
+    """The direct light under a box filter, where a sample's rays lie in its
+    own pixel and reduce to their mean: ``(Ld, None, refined)``.  The rays
+    are cast in bands of rows of at most DIRECT_LANES rays, so that their
+    wavefront stays bounded (the stratification is indexed over the whole
+    film, as for bands); a refined pixel's samples then take the mean of
+    their F times as many rays."""
     Ld = dr.zeros(mi.Color3f, grid.count)
+    sq = dr.zeros(mi.Float, grid.count if bound else 1)   # sum of squares (luminance)
     for g in grid.bands(DIRECT_LANES // D):
         L = rays(g)[0]
         index = dr.arange(mi.UInt32, g.count) + dr.opaque(mi.UInt32, g.first - grid.first)
         dr.scatter(Ld, mi.Color3f([dr.block_sum(c, D) / D for c in L]), index)
+        if bound:
+            lum = mi.luminance(L)
+            dr.scatter(sq, dr.block_sum(lum * lum, D), index)
+        dr.eval(Ld, sq)
+    if not bound:
+        return Ld, None, 0
+    noisy = direct.noisy_pixels(dr.block_sum(mi.luminance(Ld), grid.spp) * D,
+                                dr.block_sum(sq, grid.spp), D * grid.spp, bound)
+    picked = dr.compress(noisy)
+    if not dr.width(picked):
+        return Ld, None, 0
+    E = D * (direct.REFINE_FACTOR - 1)
+    for sample, L, _ in _extra_direct(rays, grid, seed, D, picked):
+        more = mi.Color3f([dr.block_sum(c, E) for c in L])
+        dr.scatter(Ld, (dr.gather(mi.Color3f, Ld, sample) * D + more) / (D + E), sample)
         dr.eval(Ld)
-    return Ld, None
+    return Ld, None, dr.width(picked)
+
+
+def _extra_direct(rays, grid, seed, D, picked):
+    """The refinement rays of pixels ``picked`` (grid pixels): ``E = D (F -
+    1)`` more per sample, the points of the pixel's sequence after its first
+    ``spp D`` (:meth:`PixelStrata.continued`), cast in chunks of at most
+    DIRECT_LANES rays.  Yields per chunk ``(sample, L, pos)``: the grid
+    sample of each group of E consecutive rays, the rays' light and film
+    positions."""
+    spp, E = grid.spp, D * (direct.REFINE_FACTOR - 1)
+    total = dr.width(picked) * spp
+    chunk = max(1, DIRECT_LANES // E)
+    first_pixel = grid.first // spp
+    for start in range(0, total, chunk):
+        n = min(chunk, total - start)
+        lane = dr.arange(mi.UInt32, n * E)
+        q = lane // E + dr.opaque(mi.UInt32, start)          # (picked pixel, sample)
+        j = lane % E
+        k = q // spp
+        s = q - k * spp
+        pixel = dr.gather(mi.UInt32, picked, k)
+        points = PixelStrata.continued(pixel + dr.opaque(mi.UInt32, first_pixel),
+                                       D * spp + s * E + j, _strata_seed(seed))
+        L, pos = rays(grid, points, pixel * spp + s)
+        qs = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
+        yield dr.gather(mi.UInt32, picked, qs // spp) * spp + qs % spp, L, pos
+
+
+def _concat(arrays):
+    """One Dr.Jit array (of any type) of ``arrays`` end to end."""
+    sizes = [dr.width(a) for a in arrays]
+    out = dr.zeros(type(arrays[0]), sum(sizes))
+    start = 0
+    for a, n in zip(arrays, sizes):
+        dr.scatter(out, a, dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start))
+        start += n
+    return out
 
 
 def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
@@ -512,8 +605,15 @@ def _drop_invalid(layers) -> int:
         if name in layers:
             layers[name] = dr.select(bad, 0.0, layers[name])
     if rays is not None:
-        layers['direct_rays'] = (dr.select(ray_bad, 0.0, rays[0]), rays[1])
+        layers['direct_rays'] = (dr.select(ray_bad, 0.0, rays[0]),) + tuple(rays[1:])
     return count
+
+
+def rays_per_direct(ctx, settings) -> int:
+    """Rays the direct-light stage casts per image sample, unrefined."""
+    return direct.direct_rays(ctx.routing, settings.direct_supersampling,
+                              settings.emitter_samples, settings.bsdf_samples) \
+        if settings.max_depth != 1 else settings.direct_supersampling
 
 
 def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> RenderStats:
@@ -528,9 +628,7 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> Ren
     results = [r for _, r in by_name.values()] or [none]
     uncovered = sum(r.uncovered for r in results)
     served = sum(int(dr.count(run.valid)[0]) for run in runs)
-    rays = direct.direct_rays(ctx.routing, settings.direct_supersampling,
-                              settings.emitter_samples, settings.bsdf_samples) \
-        if settings.max_depth != 1 else settings.direct_supersampling
+    rays = rays_per_direct(ctx, settings)
     radiance = by_name.get('radiance')
     work_r = radiance[0].work if radiance else {}
     work_i = by_name['irradiance'][0].work if 'irradiance' in by_name else {}

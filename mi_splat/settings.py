@@ -184,6 +184,13 @@ PARAMETERS = (
         "direct light, where an image's contrast is (shadow edges, lights seen "
         "directly), anti-aliases on that many times more samples than the cached light, "
         "which is smooth, needs.")),
+    Param('direct_refine', float, 1e-3, lo=0.0, doc=(
+        "Adaptive anti-aliasing of the direct light: a pixel whose direct-light rays "
+        "disagree, so that their mean's relative variance, Var / (N (mean^2 + 0.01)) "
+        "from its own N rays (luminance), exceeds this, gets 3 N more rays, continuing its "
+        "stratified sequence (shadow edges, silhouettes, penumbrae; "
+        "``stats['direct_refined']`` counts the pixels). 0 turns it off. The default was "
+        "chosen on time x error over the benchmark scenes (docs/measurements.md).")),
     Param('emitter_samples', int, 1, lo=0, doc=(
         "Light samples per direct-light ray for the sampled emitters, as in Mitsuba's "
         "``direct`` integrator.")),

@@ -40,6 +40,17 @@ class PixelStrata:
         self.sample = lane - self.pixel * spp
         self.seed = dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF)
 
+    @staticmethod
+    def continued(pixel: mi.UInt32, point: mi.UInt32, seed: int) -> 'PixelStrata':
+        """Points ``point`` of the sequences of pixels ``pixel`` (one per
+        lane, each the first of its lane's estimates): the same sequence a
+        pixel's samples take, continued past them, so that points added to
+        a pixel stay stratified with the ones it has (adaptive sampling)."""
+        out = PixelStrata.__new__(PixelStrata)
+        out.spp, out.pixel, out.sample = 1, mi.UInt32(pixel), mi.UInt32(point)
+        out.seed = dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF)
+        return out
+
     def _shift(self, dim: int) -> mi.UInt32:
         return mi.sample_tea_32(self.pixel, self.seed ^ ((0x9E3779B9 * (dim + 1)) & 0xFFFFFFFF))[0]
 

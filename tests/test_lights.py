@@ -204,6 +204,23 @@ def lamp_scene(n_lights=2, res=24):
     return mi.load_dict(scene)
 
 
+def edge_scene(rfilter='box', res=48):
+    """A floor under a spot light's sharp cone and a point light that a post
+    shadows: the direct light's contrast is at edges."""
+    d = {'type': 'scene', 'floor': {'type': 'rectangle', 'to_world': T().scale(5),
+                                    'bsdf': diffuse()},
+         'post': {'type': 'cube', 'bsdf': diffuse(),
+                  'to_world': T().translate([0.5, 0.3, 0.3]) @ T().scale(0.3)},
+         'spot': {'type': 'spot', 'cutoff_angle': 25, 'beam_width': 24.5,
+                  'to_world': T().look_at(origin=[0, 0, 3], target=[0, 0, 0], up=[0, 1, 0]),
+                  'intensity': {'type': 'rgb', 'value': 20.0}},
+         'lamp': {'type': 'point', 'position': [-1.5, 1.0, 2.0],
+                  'intensity': {'type': 'rgb', 'value': 6.0}},
+         'sensor': camera([0, -3, 4], [0, 0, 0], res, fov=45)}
+    d['sensor']['film']['rfilter'] = {'type': rfilter}
+    return mi.load_dict(d, optimize=False)
+
+
 def test_delta_lights_are_exact():
     """Point and spot lights are evaluated once per sample with one shadow
     ray: the direct light has no light-selection noise (two seeds agree
@@ -226,7 +243,10 @@ def test_delta_lights_are_exact():
     assert set(routes(integ).values()) == {'exact'}
     # per sample: the G-buffer's camera ray, and per direct-light camera ray
     # one shadow ray per light, no BSDF sample
-    assert integ.stats['rays'] == integ.stats['samples'] * (1 + integ.direct_supersampling * (1 + 3))
+    # (and as many per ray again, three times, in the pixels refined)
+    st = integ.stats
+    assert st['rays'] == st['samples'] * (1 + integ.direct_supersampling * (1 + 3)) + \
+        st['direct_refined'] * integ.direct_supersampling * 3 * (1 + 3)
 
 
 def test_many_delta_lights_are_sampled():
@@ -263,11 +283,11 @@ def test_area_light_samples_are_stratified_across_a_pixel():
     """A soft shadow under an area light, direct light only: the error of the
     stratified light samples falls faster than 1/N and is several times
     lower than independent sampling (Mitsuba's `direct`) at 64 samples per
-    pixel."""
+    pixel (the rate of the pattern itself: no adaptive refinement)."""
     scene = soft_shadow_scene()
     ref = np.array(mi.render(scene, integrator=mi.load_dict(
         {'type': 'direct', 'emitter_samples': 16, 'bsdf_samples': 16}), spp=4096, seed=9))
-    ours = {spp: np.array(mi.render(scene, integrator=splat_integrator(max_depth=2),
+    ours = {spp: np.array(mi.render(scene, integrator=splat_integrator(max_depth=2, direct_refine=0),
                                     spp=spp, seed=3)) for spp in (4, 64)}
     mse = {spp: np.mean((img - ref) ** 2) for spp, img in ours.items()}
     theirs = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=64,
@@ -355,23 +375,78 @@ def test_direct_supersampling_antialiases_shadow_edges(rfilter):
     image on average, and its error at the sharp edges of a spot light's cone
     and of point-light shadows falls well below one ray per sample's, with a
     box and with a Gaussian filter (each ray developed at its own position)."""
-    d = {'type': 'scene', 'floor': {'type': 'rectangle', 'to_world': T().scale(5),
-                                    'bsdf': diffuse()},
-         'post': {'type': 'cube', 'bsdf': diffuse(),
-                  'to_world': T().translate([0.5, 0.3, 0.3]) @ T().scale(0.3)},
-         'spot': {'type': 'spot', 'cutoff_angle': 25, 'beam_width': 24.5,
-                  'to_world': T().look_at(origin=[0, 0, 3], target=[0, 0, 0], up=[0, 1, 0]),
-                  'intensity': {'type': 'rgb', 'value': 20.0}},
-         'lamp': {'type': 'point', 'position': [-1.5, 1.0, 2.0],
-                  'intensity': {'type': 'rgb', 'value': 6.0}},
-         'sensor': camera([0, -3, 4], [0, 0, 0], 48, fov=45)}
-    d['sensor']['film']['rfilter'] = {'type': rfilter}
-    scene = mi.load_dict(d, optimize=False)
+    scene = edge_scene(rfilter)
     ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=8192))
     err = {}
     for D in (1, 4):
         img = np.array(mi.render(scene, integrator=splat_integrator(
-            max_depth=2, direct_supersampling=D), spp=4, seed=2))
+            max_depth=2, direct_supersampling=D, direct_refine=0), spp=4, seed=2))
         assert abs(img.mean() - ref.mean()) < 0.01 * ref.mean()
         err[D] = np.mean((img - ref) ** 2)
     assert err[4] < 0.4 * err[1]
+
+
+@pytest.mark.parametrize('rfilter', ['box', 'gaussian'])
+def test_refining_every_pixel_equals_supersampling(rfilter):
+    """``direct_refine`` continues each refined pixel's stratified sequence:
+    with every pixel refined (an unoccluded area light's samples disagree in
+    every pixel of a floor that fills the view; a bound below any noise), one ray per sample and three more per
+    ray cast the very rays, and light samples, of four rays per sample: the
+    same image to rounding, with a box filter and with a Gaussian (whose
+    rays then all weigh alike)."""
+    d = {'type': 'scene', 'floor': {'type': 'rectangle', 'to_world': T().scale(20),
+                                    'bsdf': diffuse()},
+         'light': {'type': 'rectangle', 'emitter': {'type': 'area', 'radiance': {
+             'type': 'rgb', 'value': 8.0}}, 'to_world': T().look_at(
+                 origin=[0.5, 0.5, 2], target=[0.5, 0.5, 0], up=[0, 1, 0]) @ T().scale(0.25)},
+         'sensor': camera([0, -3, 4], [0, 0, 0], 24, fov=45)}
+    d['sensor']['film']['rfilter'] = {'type': rfilter}
+    scene = mi.load_dict(d, optimize=False)
+    ss = np.array(mi.render(scene, integrator=splat_integrator(
+        max_depth=2, direct_supersampling=4, direct_refine=0), spp=4, seed=3))
+    integ = splat_integrator(max_depth=2, direct_supersampling=1, direct_refine=1e-30)
+    refined = np.array(mi.render(scene, integrator=integ, spp=4, seed=3))
+    assert integ.stats['direct_refined'] > 0.98 * 24 * 24
+    assert np.abs(refined - ss).max() < 1e-5 * ss.max()
+
+
+@pytest.mark.parametrize('rfilter', ['box', 'gaussian'])
+def test_refinement_goes_to_the_edges(rfilter):
+    """Adaptive anti-aliasing of the direct light: the pixels across the
+    cone's edge and the shadows get four times their rays, which removes most
+    of the edges' error for a small share of the rays (against 4x the rays
+    everywhere), leaves the mean unbiased (with a Gaussian, refined pixels'
+    rays weigh 1/4 in the filter's mean), and counts its rays."""
+    scene = edge_scene(rfilter)
+    ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=8192))
+    err, rays = {}, {}
+    for name, D, bound in (('plain', 2, 0.0), ('refined', 2, 1e-3), ('all', 8, 0.0)):
+        integ = splat_integrator(max_depth=2, direct_supersampling=D, direct_refine=bound)
+        img = np.array(mi.render(scene, integrator=integ, spp=4, seed=2))
+        assert abs(img.mean() - ref.mean()) < 0.01 * ref.mean()
+        err[name] = np.mean((img - ref) ** 2)
+        rays[name] = integ.stats['rays']
+        if name == 'refined':
+            n = integ.stats['direct_refined']
+            assert 0.02 * 48 * 48 < n < 0.3 * 48 * 48
+            # camera ray, spot and point shadow rays: 3 per direct-light ray
+            assert rays[name] == rays['plain'] + n * 4 * 2 * 3 * 3
+    # (with a Gaussian the edges' error spreads to neighbours left unrefined)
+    assert err['refined'] < 0.55 * err['plain']
+    assert err['refined'] < (1.2 if rfilter == 'box' else 2.5) * err['all']
+    assert rays['refined'] - rays['plain'] < 0.3 * (rays['all'] - rays['plain'])
+
+
+def test_refinement_leaves_smooth_light_alone():
+    """A floor under a point light, no edge in view: no pixel's rays disagree
+    enough to be refined, and the image is the unrefined one."""
+    scene = mi.load_dict({
+        'type': 'scene', 'floor': {'type': 'rectangle', 'to_world': T().scale(2), 'bsdf': diffuse()},
+        'lamp': {'type': 'point', 'position': [0.3, 0.2, 1.5], 'intensity': {'type': 'rgb', 'value': 3.0}},
+        'sensor': camera([0, 0, 3], [0, 0, 0], 32, fov=30)})
+    imgs = []
+    for bound in (0.0, 1e-3):
+        integ = splat_integrator(max_depth=2, direct_refine=bound)
+        imgs.append(np.array(mi.render(scene, integrator=integ, spp=4, seed=1)))
+        assert integ.stats['direct_refined'] == 0
+    assert np.array_equal(imgs[0], imgs[1])
