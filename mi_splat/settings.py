@@ -184,7 +184,7 @@ PARAMETERS = (
         "direct light, where an image's contrast is (shadow edges, lights seen "
         "directly), anti-aliases on that many times more samples than the cached light, "
         "which is smooth, needs.")),
-    Param('direct_refine', float, 1e-3, lo=0.0, doc=(
+    Param('direct_refine', float, 2e-3, lo=0.0, doc=(
         "Adaptive anti-aliasing of the direct light: a pixel whose direct-light rays "
         "disagree, so that their mean's relative variance, Var / (N (mean^2 + 0.01)) "
         "from its own N rays (luminance), exceeds this, gets 3 N more rays, continuing its "
