@@ -28,6 +28,9 @@ def _parser():
                    help='light routing (default auto)')
     r.add_argument('--direct-supersampling', type=int,
                    help='direct-light camera rays per pixel sample (default 4)')
+    r.add_argument('--direct-refine', type=float,
+                   help="bound on a pixel's relative variance above which its direct light "
+                        'gets 4x the rays (default 2e-3; 0: off)')
     r.add_argument('--max-depth', type=int, help='path depth (3: first bounce)')
     r.add_argument('--radiance-accuracy', type=float, help='accuracy of radiance records')
     r.add_argument('--hsh-order', help="HSH order of radiance records: 'auto' or a number")
@@ -222,6 +225,7 @@ def _render(args) -> int:
         args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
         emitter_samples=args.emitter_samples, max_depth=args.max_depth,
         direct_light=args.direct_light, direct_supersampling=args.direct_supersampling,
+        direct_refine=args.direct_refine,
         radiance_accuracy=args.radiance_accuracy, hsh_order=args.hsh_order,
         weighting=args.weighting, aovs=','.join(AOV_LAYERS))
 

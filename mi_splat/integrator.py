@@ -197,16 +197,20 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         timer = StageTimer(self.settings.stage_timing)
         with timer('tables'):
             ctx = self.bind(scene)
-        parts = prepare(sensor, seed, spp, self.settings.band_samples)
-        for sampler, grid in parts:
-            left = None if budget is None else max(0, budget - sum(
-                st['new_records'] + st['new_radiance_records'] for st in stats))
-            gb, grid, layers, st = render_samples(ctx, self._kinds(ctx), self.settings, sensor,
-                                                  sampler, grid, seed, timer, left, plain)
-            bands.append(_develop(sensor.film(), grid, gb, layers, plain, alpha))
-            stats.append(st)
-            del gb, layers            # (a band's samples are freed before the next)
-            timer = StageTimer(self.settings.stage_timing)
+        try:
+            parts = prepare(sensor, seed, spp, self.settings.band_samples)
+            for sampler, grid in parts:
+                left = None if budget is None else max(0, budget - sum(
+                    st['new_records'] + st['new_radiance_records'] for st in stats))
+                gb, grid, layers, st = render_samples(ctx, self._kinds(ctx), self.settings,
+                                                      sensor, sampler, grid, seed, timer, left,
+                                                      plain)
+                bands.append(_develop(sensor.film(), grid, gb, layers, plain, alpha))
+                stats.append(st)
+                del gb, layers            # (a band's samples are freed before the next)
+                timer = StageTimer(self.settings.stage_timing)
+        finally:
+            self.release()
         self.stats = _join_stats(stats)
         image = bands[0] if len(bands) == 1 else mi.TensorXf(
             np.concatenate([np.array(b).reshape(b.shape) for b in bands], axis=0))
@@ -252,6 +256,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         """Render ``scene`` from now on with these records (placement adds
         only what they leave uncovered)."""
         self.bind(scene)
+        self.release()
         self.cache = cache
         self.radiance_cache = radiance_cache or RadianceCache()
 
@@ -265,16 +270,19 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         rich = dataclasses.replace(self.record_settings,
                                    strat=Stratification.of(hemisphere_samples))
         out = {'irradiance': RecordCache(), 'radiance': RadianceCache()}
-        with dr.suspend_grad():
-            for kind in self._kinds(ctx):
-                records = kind.cache.records
-                if records is None:
-                    continue
-                ones = dr.full(mi.Float, 1.0, len(records))
-                points = RecordPoints(records.p, records.n, records.n, ones, records.R)
-                key = (-1, int(seed), 0) + kind.seed_tag
-                new, _ = kind.compute(scene, points, hash(key) & 0x7FFFFFFF, rich)
-                out[kind.name].append(new, kind.accuracy)
+        try:
+            with dr.suspend_grad():
+                for kind in self._kinds(ctx):
+                    records = kind.cache.records
+                    if records is None:
+                        continue
+                    ones = dr.full(mi.Float, 1.0, len(records))
+                    points = RecordPoints(records.p, records.n, records.n, ones, records.R)
+                    key = (-1, int(seed), 0) + kind.seed_tag
+                    new, _ = kind.compute(scene, points, hash(key) & 0x7FFFFFFF, rich)
+                    out[kind.name].append(new, kind.accuracy)
+        finally:
+            self.release()
         return out['irradiance'], out['radiance']
 
     def bind(self, scene) -> SceneContext:
@@ -288,6 +296,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         scenes take no weak references, and holding the scene itself would
         make a reference cycle through C++).  Edits of a scene through
         ``mi.traverse`` are not detected: call :meth:`clear_cache` after them.
+        The context holds the scene itself only until :meth:`release`, which
+        every render calls when it is done.
         """
         shapes = list(scene.shapes())
         key = tuple(id(s) for s in shapes)
@@ -305,6 +315,14 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.context.scene = scene
         self._scene_key, self._scene_shapes = key, shapes
         return self.context
+
+    def release(self):
+        """Drop the bound context's reference to its scene.  A scene owns its
+        integrator, so an integrator that kept its scene would make a
+        reference cycle through C++ that Python's collector cannot see: the
+        whole scene (meshes, textures, Dr.Jit arrays) would never be freed."""
+        if self.context is not None:
+            self.context.scene = None
 
     @property
     def materials(self):

@@ -142,3 +142,31 @@ def test_layers_are_aovs(tmp_path):
 def test_unknown_aov_is_rejected():
     with pytest.raises(Exception, match="'aovs' must list distinct names"):
         splat_integrator(aovs='direct,albedo')
+
+
+@pytest.mark.parametrize('how', ['render', 'budget_calls'])
+def test_a_rendered_scene_is_freed(how):
+    """A scene owns its integrator: the integrator must not keep the scene
+    after a render (a reference cycle through C++ that Python's collector
+    cannot break would leak the whole scene, every render). A Python BSDF
+    of the scene (``phong``) dies with it, as it does under ``path``."""
+    import gc
+    import weakref
+    scene = mi.load_dict({
+        'type': 'scene', 'integrator': {'type': 'radiance_cache_splat'},
+        'floor': {'type': 'rectangle', 'bsdf': {'type': 'phong'}},
+        'lamp': {'type': 'point', 'position': [0, 0, 2]},
+        'sensor': {'type': 'perspective', 'film': {'type': 'hdrfilm', 'width': 8, 'height': 8},
+                   'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 3], target=[0, 0, 0],
+                                                              up=[0, 1, 0])}})
+    alive = weakref.ref(scene.shapes()[0].bsdf())
+    mi.render(scene, spp=1)
+    if how == 'budget_calls':
+        integ = scene.integrator()
+        rich = integ.recompute_records(scene, 64)
+        integ.use_cache(scene, *rich)
+        mi.render(scene, spp=1)
+        del integ, rich
+    del scene
+    gc.collect()
+    assert alive() is None
