@@ -61,7 +61,7 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
 # Of the per-record sums of _reduce_columns: those that add up over two sets
 # of rays (E, sum of 1/r, sum of L / r^2, sum of squared differences); the
 # others (the gradients) are estimates in their own right, averaged.
-ADDED = (0, 1, 2, 3, 22, 23, 24)
+ADDED = (0, 1, 2, 3, 22, 23, 24, 25)
 
 # |grad_t E| R_k <= GRADIENT_LIMIT E: a record's translational extrapolation
 # changes it by at most GRADIENT_LIMIT a within its reach.  Without a limit
@@ -70,6 +70,12 @@ ADDED = (0, 1, 2, 3, 22, 23, 24)
 # by 3-4% on both Sponzas and Sibenik over four seeds and keeps the Cornell
 # boxes' (docs/measurements.md, "The gradient limit").
 GRADIENT_LIMIT = 2.0
+# The p-norm that stands in for the nearest of a record's grazing hits
+# (settings.grazing_bound): (sum r^-p)^(-1/p) over the rays below 45 degrees'
+# elevation, at most the nearest hit's distance, within n^(-1/p) of it for
+# n hits as near; the terms are capped so that float32 cannot overflow
+GRAZING_P = 8.0
+GRAZING_CAP = 1e30
 
 
 def _sums(scene, routing, points, settings, seed, path_integrator, lookup):
@@ -143,6 +149,13 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
         R = dr.select(sums[24] > 0, seen / sums[24], dr.inf)
     else:
         R = dr.select(inv_r_sum > 0, count / inv_r_sum, dr.inf)   # harmonic mean distance
+    if settings.grazing_bound > 0:
+        # a R_k <= grazing_bound x the nearest surface the record sees at
+        # grazing angles: an open-floor record's sphere stops short of the
+        # contact lines around it, which its harmonic mean hardly sees
+        near = dr.select(sums[25] > 0, dr.power(dr.maximum(sums[25], 1e-30), -1.0 / GRAZING_P),
+                         dr.inf)
+        R = dr.minimum(R, settings.grazing_bound * near / accuracy)
     R = clamp_radius(R, points, settings, accuracy)
     grad_r = mi.Matrix3f(*sums[4:13])
     grad_t = mi.Matrix3f(*sums[13:22])
@@ -173,11 +186,12 @@ def _reduce_columns(points, L, r, M, N, seed_u):
 
     One lane per (record, azimuth column k) walks up the column j = 0..M-1,
     so cell (j-1, k) is the previous iteration's value and only cell (j, k-1)
-    needs a gather; the sums stay in registers.  Returns 25 arrays of K * N
+    needs a gather; the sums stay in registers.  Returns 26 arrays of K * N
     entries: E (3), sum of 1/r (1), grad_r (9), grad_t (9), row-major, the
     sum of the luminance over r^2 (1) and of the squared luminance
     differences between neighbouring cells of a column (1), and the sum of
-    1/r over the rings with sin^2 theta <= 0.8 (1).
+    1/r over the rings with sin^2 theta <= 0.8 (1), and of r^-GRAZING_P over
+    the rings with sin^2 theta >= 1/2 (1).
     """
     S = M * N
     K = dr.width(points.p)
@@ -198,6 +212,8 @@ def _reduce_columns(points, L, r, M, N, seed_u):
     lum_dsq = mi.Float(0.0)
     lum_prev = mi.Float(0.0)
     inv_r_seen = mi.Float(0.0)
+    inv_rp_low = mi.Float(0.0)
+    low = M // 2                             # the rings sin^2 theta >= 1/2
     seen = _seen_rings(M)
     gr = dr.zeros(mi.Matrix3f, K * N)
     gt = dr.zeros(mi.Matrix3f, K * N)
@@ -231,6 +247,8 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         E += L_j
         inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
         inv_r_seen += dr.select(j < seen, dr.rcp(r_j), 0.0)
+        inv_rp_low += dr.select(j >= low, dr.minimum(dr.power(dr.rcp(r_j), GRAZING_P),
+                                                     GRAZING_CAP), 0.0)
         lum_j = _luminance(L_j[0], L_j[1], L_j[2])
         lum_r2 += lum_j * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
         lum_dsq += dr.select(j > 0, dr.square(lum_j - lum_prev), 0.0)
@@ -240,4 +258,5 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         j += 1
 
     return [E[0], E[1], E[2], inv_r] + [gr[a][b] for a in range(3) for b in range(3)] \
-        + [gt[a][b] for a in range(3) for b in range(3)] + [lum_r2, lum_dsq, inv_r_seen]
+        + [gt[a][b] for a in range(3) for b in range(3)] + [lum_r2, lum_dsq, inv_r_seen,
+                                                            inv_rp_low]

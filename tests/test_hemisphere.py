@@ -165,3 +165,37 @@ def test_harmonic_mean_distance_under_a_ceiling(radius, expected):
                        mi.Float(1.0))
     R = compute_records(scene, pts, settings, 1.0, seed=3)[0].to_numpy()['R'][0]
     assert R == pytest.approx(expected, rel=2e-3)
+
+
+def test_grazing_bound_keeps_records_short_of_contacts(wall_scene):
+    """``grazing_bound``: a floor record's reach a R_k stays within the
+    nearest surface its grazing rays meet, here the wall's foot at distance
+    d (a soft minimum over the rays below 45 degrees: at most the nearest
+    hit, at least half of it for these ray counts), where the harmonic mean
+    alone lets the sphere cross the wall; on an open floor, where every
+    grazing ray escapes, it changes nothing."""
+    import dataclasses
+    x = np.array([-0.5, 0.0, 0.5, 0.8])
+    d = 1.0 - x                                      # to the wall at x = 1
+    settings = RecordSettings(Stratification(16, 32), min_radius=1e-4, max_radius=1e4)
+    bounded = dataclasses.replace(settings, grazing_bound=1.0)
+
+    def radii(scene, s, px):
+        n = len(px)
+        pts = RecordPoints(mi.Point3f(mi.Float(px), 0.0, 0.0), mi.Vector3f(0, 1, 0),
+                           mi.Vector3f(0, 1, 0), mi.Float(np.full(n, 0.01)))
+        return compute_records(scene, pts, s, 1.0, seed=3)[0].to_numpy()['R']
+    free, near = radii(wall_scene, settings, x), radii(wall_scene, bounded, x)
+    assert np.all(free > d)                          # the harmonic mean crosses the wall
+    assert np.all(near <= 1.1 * d) and np.all(near >= 0.45 * d)
+    # a floor under a small ceiling patch: the rays that hit meet it high
+    # above the horizon (finite harmonic mean), every grazing ray escapes
+    floor = mi.load_dict({'type': 'scene', 'floor': {
+        'type': 'rectangle', 'to_world': T().rotate([1, 0, 0], -90).scale(50),
+        'bsdf': {'type': 'diffuse'}}, 'patch': {
+        'type': 'rectangle', 'to_world': T().translate([0, 1, 0]).rotate([1, 0, 0], 90).scale(0.4),
+        'bsdf': {'type': 'diffuse'}}, 'sky': {'type': 'constant'}})
+    px = np.array([0.0, 0.05])
+    open_free = radii(floor, settings, px)
+    assert np.all(open_free < 50)                    # set by the patch, not the bounds
+    assert np.array_equal(open_free, radii(floor, bounded, px))

@@ -15,7 +15,7 @@ BAD = [
     ('bsdf_samples', -3), ('max_records', 0), ('max_passes', 0),
     ('placement', 'random'), ('gradients', 'yes'), ('direct_light', 'shadowmap'),
     ('direct_supersampling', 0), ('direct_supersampling', 65), ('direct_supersampling', 1.5),
-    ('direct_refine', -1e-3), ('direct_refine', float('inf')),
+    ('direct_refine', -1e-3), ('direct_refine', float('inf')), ('grazing_bound', -1.0),
 ]
 
 
