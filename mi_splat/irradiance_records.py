@@ -59,7 +59,8 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
 
 
 # Of the per-record sums of _reduce_columns: those that add up over two sets
-# of rays (E, sum of 1/r, sum of L / r^2, sum of squared differences); the
+# of rays (E, sum of 1/r, sum of L / r^2, sum of squared differences, the
+# sums over rings of 1/r and of r^-GRAZING_P); the
 # others (the gradients) are estimates in their own right, averaged.
 ADDED = (0, 1, 2, 3, 22, 23, 24, 25)
 
