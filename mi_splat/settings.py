@@ -159,9 +159,9 @@ PARAMETERS = (
         "never above the nearest): an open floor's records stop short of the contact "
         "lines around them (column bases, wall feet), where the harmonic mean hardly sees "
         "the occluder and the floor would come out too bright. 0 turns it off. Measured "
-        "(docs/measurements.md): 1 lowers time x error by 19% on Sibenik and 10% on the "
-        "Table 1 Sponza, at half again as many records; 3% worse on the sun-and-sky "
-        "Sponza, the same on the Cornell boxes; so off by default.")),
+        "(docs/measurements.md), at the benchmarks' accuracies: 1 lowers time x error by "
+        "19% on Sibenik and 10% on the Table 1 Sponza, at half again as many records; 3% "
+        "worse on the sun-and-sky Sponza, the same on the Cornell boxes; so off by default.")),
     Param('neighbour_clamp', bool, False, doc=(
         "Neighbour clamping (Krivanek et al. 2006): each new irradiance record's R_k is "
         "kept below R_j + |p_k - p_j| for every record j so far, never below the "
