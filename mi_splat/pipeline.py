@@ -244,11 +244,8 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
         layers['direct_rays'] = direct_rays
         invalid = _drop_invalid(layers)
 
-    stats = _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy)
+    stats = _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer, glossy)
     stats['invalid_samples'] = invalid
-    stats['direct_refined'] = refined
-    stats['rays'] += refined * grid.spp * settings.direct_supersampling * \
-        (direct.REFINE_FACTOR - 1) * (rays_per_direct(ctx, settings) // settings.direct_supersampling)
     return gb, grid, layers, stats
 
 
@@ -609,14 +606,8 @@ def _drop_invalid(layers) -> int:
     return count
 
 
-def rays_per_direct(ctx, settings) -> int:
-    """Rays the direct-light stage casts per image sample, unrefined."""
-    return direct.direct_rays(ctx.routing, settings.direct_supersampling,
-                              settings.emitter_samples, settings.bsdf_samples) \
-        if settings.max_depth != 1 else settings.direct_supersampling
-
-
-def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> RenderStats:
+def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
+           glossy) -> RenderStats:
     by_name = {run.kind.name: (run, result) for run, result in zip(runs, placed)}
     none = placement.PlacementResult(None, 0, 0, 0)
 
@@ -628,7 +619,12 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> Ren
     results = [r for _, r in by_name.values()] or [none]
     uncovered = sum(r.uncovered for r in results)
     served = sum(int(dr.count(run.valid)[0]) for run in runs)
-    rays = rays_per_direct(ctx, settings)
+    # per direct-light camera ray: itself and its light rays; the direct
+    # rays of a sample, and those a refined pixel's samples add
+    per_ray = direct.direct_rays(ctx.routing, 1, settings.emitter_samples,
+                                 settings.bsdf_samples) if settings.max_depth != 1 else 1
+    D = settings.direct_supersampling
+    direct_total = per_ray * (D * grid.count + refined * grid.spp * D * (direct.REFINE_FACTOR - 1))
     radiance = by_name.get('radiance')
     work_r = radiance[0].work if radiance else {}
     work_i = by_name['irradiance'][0].work if 'irradiance' in by_name else {}
@@ -639,7 +635,8 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, timer, glossy) -> Ren
         records=n_i, new_records=n_i - c_i, radiance_records=n_r, new_radiance_records=n_r - c_r,
         passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
         covered=1.0 - uncovered / served if served else 1.0,
-        rays=grid.count * (1 + rays) + sum(r.rays for r in results) + traced_rays,
+        rays=grid.count + direct_total + sum(r.rays for r in results) + traced_rays,
+        direct_refined=refined,
         hemisphere_samples=ctx.record_settings.strat.count,
         samples=grid.count, lights=ctx.routing.summary(), splat_pairs=work_i.get('pairs', 0),
         harmonics={
