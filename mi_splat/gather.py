@@ -27,7 +27,7 @@ import mitsuba as mi
 import numpy as np
 
 from .records import RecordSet
-from .splat import Weighting, contributes, extrapolate, record_weight
+from .splat import Weighting, contributes, extrapolate, record_weight, sector_test
 
 EMPTY = 0xFFFFFFFF
 LEVELS = 16         # grid levels, cell sizes h0 to h0 2^15 (records of larger radii share the top)
@@ -161,6 +161,7 @@ def _scan(records, table, accuracy, accumulate, kappa, p, n, active, level, cell
     """The entries lo..hi of one bucket, for each lane: those of this level
     and cell whose record passes Eq. (3) at the lane's point add to the sums.
     (The grid's arrays come as a tuple: a dataclass would be loop state.)"""
+    within_sector = sector_test(records.near)
     i = mi.UInt32(lo)
     while active & (i < hi):
         ok, k = _entry(table, i, level, cell)
@@ -169,6 +170,7 @@ def _scan(records, table, accuracy, accumulate, kappa, p, n, active, level, cell
         Rk = dr.gather(mi.Float, records.R, k, ok)
         w = record_weight(p, n, pk, nk, Rk, kappa)                       # Eq. (2)
         ok &= contributes(w, p, n, pk, nk, Rk, accuracy)                 # Eq. (3)
+        ok &= within_sector(p, pk, nk, k, ok)                           # (sector_bound)
         E = extrapolate(dr.gather(mi.Color3f, records.E, k, ok),          # Eq. (8)
                         dr.gather(mi.Matrix3f, records.grad_r, k, ok),
                         dr.gather(mi.Matrix3f, records.grad_t, k, ok), p, n, pk, nk)

@@ -99,7 +99,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.record_settings = RecordSettings(
             strat=self.strat, min_radius=s.min_radius, max_radius=s.max_radius,
             extra_bounces=1 if extra != 0 else 0, radius=s.radius, refine=s.refine_error,
-            grazing_bound=s.grazing_bound)
+            grazing_bound=s.grazing_bound, sector_bound=s.sector_bound)
         self.cache = RecordCache()
         self.radiance_cache = RadianceCache()
         self.context = None          # the bound scene's SceneContext (see bind)

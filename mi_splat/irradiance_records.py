@@ -26,7 +26,7 @@ import mitsuba as mi
 from .hemisphere import (RecordPoints, RecordSettings, cell_direction, chunked, clamp_radius,
                          jitter, trace)
 from .lights import LightRouting
-from .records import RecordSet
+from .records import SECTORS, RecordSet
 
 
 def _frame_vector(frame: mi.Frame3f, x, y, z=0.0) -> mi.Vector3f:
@@ -81,17 +81,37 @@ GRAZING_CAP = 1e30
 
 def _sums(scene, routing, points, settings, seed, path_integrator, lookup):
     """One stratified set of hemisphere rays per record of ``points``,
-    reduced to the per-record sums of :func:`_reduce_columns`; and the rays."""
+    reduced to the per-record sums of :func:`_reduce_columns`; per record
+    and azimuth sector (``settings.sector_bound``; else ``None``), the sums
+    of r^-GRAZING_P over its columns' grazing rings (``SECTORS`` entries per
+    record); and the rays."""
     M, N = settings.strat.M, settings.strat.N
     seed_u = dr.opaque(mi.UInt32, seed & 0xFFFFFFFF)
     L, r, rays = trace(scene, routing, points, settings, seed,
                        lambda lane, cell: jitter(lane, seed_u), path_integrator, lookup=lookup)
     sums = _reduce_columns(points, L, r, M, N, seed_u)
     dr.eval(*sums)
+    sectors = None
+    if settings.sector_bound > 0:
+        # column k spans azimuths [2 pi k, 2 pi (k + 1)) / N: with N >=
+        # SECTORS it lies in sector k SECTORS / N; with fewer columns each
+        # sector takes the column its centre lies in
+        if N >= SECTORS:
+            lane = dr.arange(mi.UInt32, dr.width(sums[25]))
+            rec = lane // N
+            k = lane - rec * N
+            sectors = dr.zeros(mi.Float, dr.width(points.p) * SECTORS)
+            dr.scatter_reduce(dr.ReduceOp.Add, sectors, sums[25],
+                              rec * SECTORS + k * SECTORS // N)
+        else:
+            lane = dr.arange(mi.UInt32, dr.width(points.p) * SECTORS)
+            rec = lane // SECTORS
+            i = lane - rec * SECTORS
+            sectors = dr.gather(mi.Float, sums[25], rec * N + (2 * i + 1) * N // (2 * SECTORS))
     # per record: sum the N columns of each
     sums = [dr.block_sum(v, N) for v in sums]
-    dr.eval(*sums)
-    return sums, rays
+    dr.eval(*sums, sectors)
+    return sums, sectors, rays
 
 
 def _luminance(r, g, b):
@@ -116,20 +136,24 @@ def relative_error(sums, count, M):
 def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator,
                    lookup=None):
     S = settings.strat.count
-    sums, rays = _sums(scene, routing, points, settings, seed, path_integrator, lookup)
+    sums, sectors, rays = _sums(scene, routing, points, settings, seed, path_integrator, lookup)
     count = dr.full(mi.Float, S, dr.width(points.p))
     if settings.refine > 0:
         # Records whose irradiance is noisier than ``refine`` (a small bright
         # source seen by a few rays) get a second, independent set of rays
         again = dr.compress(relative_error(sums, S, settings.strat.M) > settings.refine)
         if dr.width(again):
-            more, r2 = _sums(scene, routing, points.at(again), settings,
-                             seed ^ 0x5BD1E995, path_integrator, lookup)
+            more, more_sectors, r2 = _sums(scene, routing, points.at(again), settings,
+                                           seed ^ 0x5BD1E995, path_integrator, lookup)
             for i in range(len(sums)):
                 both = dr.gather(mi.Float, sums[i], again) + more[i]
                 dr.scatter(sums[i], both if i in ADDED else 0.5 * both, again)
+            if sectors is not None:
+                block = dr.repeat(again, SECTORS) * SECTORS + \
+                    dr.tile(dr.arange(mi.UInt32, SECTORS), dr.width(again))
+                dr.scatter(sectors, dr.gather(mi.Float, sectors, block) + more_sectors, block)
             dr.scatter(count, 2.0 * S, again)
-            dr.eval(*sums, count)
+            dr.eval(*sums, sectors, count)
             rays += r2
 
     # --------------------------- Record fields ---------------------------
@@ -154,10 +178,14 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
         # a R_k <= grazing_bound x the nearest surface the record sees at
         # grazing angles: an open-floor record's sphere stops short of the
         # contact lines around it, which its harmonic mean hardly sees
-        near = dr.select(sums[25] > 0, dr.power(dr.maximum(sums[25], 1e-30), -1.0 / GRAZING_P),
-                         dr.inf)
-        R = dr.minimum(R, settings.grazing_bound * near / accuracy)
+        R = dr.minimum(R, settings.grazing_bound * _soft_nearest(sums[25]) / accuracy)
     R = clamp_radius(R, points, settings, accuracy)
+    near = None
+    if sectors is not None:
+        # the reach toward each azimuth sector, after the screen-space
+        # clamps: min_radius does not carry a record past a ledge, a step or
+        # a wall foot it saw there (splat.within_sector)
+        near = settings.sector_bound * _soft_nearest(sectors)
     grad_r = mi.Matrix3f(*sums[4:13])
     grad_t = mi.Matrix3f(*sums[13:22])
     # Limit the translational gradient: |grad_t,c| R <= GRADIENT_LIMIT E_c,
@@ -171,8 +199,14 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     grad_t = mi.Matrix3f(*rows)
 
     records = RecordSet(p=mi.Point3f(points.p), n=mi.Vector3f(points.n), E=E, R=R,
-                        grad_r=grad_r, grad_t=grad_t).eval()
+                        grad_r=grad_r, grad_t=grad_t, near=near).eval()
     return records, rays
+
+
+def _soft_nearest(sum_rp):
+    """(sum r^-GRAZING_P)^(-1 / GRAZING_P): the soft minimum of the grazing
+    hits' distances (inf where there are none)."""
+    return dr.select(sum_rp > 0, dr.power(dr.maximum(sum_rp, 1e-30), -1.0 / GRAZING_P), dr.inf)
 
 
 def _seen_rings(M):

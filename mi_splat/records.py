@@ -11,6 +11,11 @@ field     type         meaning
 ``R``     Float        harmonic-mean distance R_k, clamped in screen space
 ``grad_r`` Matrix3f    rotational gradient; row c is the gradient of channel c
 ``grad_t`` Matrix3f    translational gradient; row c is the gradient of channel c
+``near``  SECTORS x    optional (``sector_bound``): the reach toward each of
+          Float        ``SECTORS`` azimuth sectors of the tangent plane of
+                       ``mi.Frame3f(n)`` (sector i spans azimuths
+                       [2 pi i, 2 pi (i + 1)) / SECTORS from ``s`` towards ``t``);
+                       ``inf`` where the record's grazing rays met nothing
 ========  ===========  ==========================================================
 
 Gradients are stored in absolute units (Ward and Heckbert 1992), so the
@@ -28,16 +33,24 @@ import numpy as np
 
 from .soa import SoA
 
+# Azimuth sectors of an irradiance record's directional reach (``near``)
+SECTORS = 32
+
 
 class RecordSet(SoA):
     """Struct of arrays of irradiance records (see the module docstring)."""
 
-    FIELDS = ('p', 'n', 'E', 'R', 'grad_r', 'grad_t')
+    FIELDS = ('p', 'n', 'E', 'R', 'grad_r', 'grad_t', 'near')
+    BLOCKS = ('near',)
+    OPTIONAL = {'near': np.inf}
 
     @staticmethod
     def types():
         return {'p': mi.Point3f, 'n': mi.Vector3f, 'E': mi.Color3f, 'R': mi.Float,
-                'grad_r': mi.Matrix3f, 'grad_t': mi.Matrix3f}
+                'grad_r': mi.Matrix3f, 'grad_t': mi.Matrix3f, 'near': mi.Float}
+
+    def block_shape(self):
+        return (SECTORS,)
 
 
 class RadianceRecordSet(SoA):
@@ -140,21 +153,29 @@ class RecordCache:
     @classmethod
     def _check(cls, arrays: dict, path):
         who = f'{cls.__name__}.load({str(path)!r})'
-        missing = [k for k in cls.RECORDS.FIELDS + cls.RECORDS.META if k not in arrays]
+        optional = cls.RECORDS.OPTIONAL
+        missing = [k for k in cls.RECORDS.FIELDS + cls.RECORDS.META
+                   if k not in arrays and k not in optional]
         if missing:
             raise ValueError(f'{who}: missing arrays {missing} (found {sorted(arrays)})')
         meta = {k: arrays[k].item() for k in cls.RECORDS.META}
-        empty = cls.RECORDS.empty(**meta).to_numpy()
+        empty_set = cls.RECORDS.empty(**meta)
+        empty = empty_set.to_numpy()
         K = arrays['R'].shape[0] if arrays['R'].ndim == 1 else -1
         for k in cls.RECORDS.FIELDS:
-            want = (K,) + empty[k].shape[1:]
+            if k not in arrays:
+                continue
+            block = empty_set.block_shape() if k in cls.RECORDS.BLOCKS else None
+            want = (K,) + (block if k in optional else empty[k].shape[1:])
             if arrays[k].shape != want:
                 raise ValueError(f'{who}: array {k!r} has shape {arrays[k].shape}, '
                                  f'expected {want}')
-            if not np.all(np.isfinite(arrays[k])) and k != 'R':
+            # R and the optional reaches may be infinite, never NaN or <= 0
+            if k == 'R' or k in optional:
+                if K and not np.all(arrays[k] > 0):
+                    raise ValueError(f'{who}: array {k!r} has values that are not positive')
+            elif not np.all(np.isfinite(arrays[k])):
                 raise ValueError(f'{who}: array {k!r} has non-finite values')
-        if K and not np.all(arrays['R'] > 0):
-            raise ValueError(f"{who}: array 'R' has values that are not positive")
 
 
 class RadianceCache(RecordCache):

@@ -162,6 +162,14 @@ PARAMETERS = (
         "(docs/measurements.md), at the benchmarks' accuracies: 1 lowers time x error by "
         "19% on Sibenik and 10% on the Table 1 Sponza, at half again as many records; 3% "
         "worse on the sun-and-sky Sponza, the same on the Cornell boxes; so off by default.")),
+    Param('sector_bound', float, 0.0, lo=0.0, doc=(
+        "Irradiance records' reach, toward each of 8 azimuth sectors of their tangent "
+        "plane, at most this times the distance to the nearest surface their rays meet "
+        "there below 45 degrees' elevation (the soft minimum of ``grazing_bound``), "
+        "applied after the screen-space clamps: a record stops at a ledge, a step or a "
+        "wall foot in the directions where it saw one, and keeps its reach in the "
+        "others (where ``grazing_bound`` shrinks it in all). Against the light that "
+        "records held at ``min_radius`` leak across thin occluders. 0 turns it off.")),
     Param('neighbour_clamp', bool, False, doc=(
         "Neighbour clamping (Krivanek et al. 2006): each new irradiance record's R_k is "
         "kept below R_j + |p_k - p_j| for every record j so far, never below the "

@@ -22,12 +22,16 @@ class SoA:
     ``META`` names plain values shared by all elements (e.g. an HSH order),
     given to the constructor with the fields and kept by every operation.
     A field may be ``None`` where nothing needs it (a G-buffer's camera
-    rays): the operations pass it over.
+    rays): the operations pass it over.  A field in ``OPTIONAL`` (a dict of
+    name to fill value) may be missing from :meth:`from_numpy`'s arrays
+    (it is then ``None``); joined with sets that hold it, a set without it
+    takes the fill value.
     """
 
     FIELDS: tuple = ()
     BLOCKS: tuple = ()
     META: tuple = ()
+    OPTIONAL: dict = {}
 
     def __init__(self, **values):
         names = set(self.FIELDS) | set(self.META)
@@ -87,8 +91,17 @@ class SoA:
         # n inputs): a cache growing by a few records per frame would compile
         # new kernels every frame.  Records are few; the copy costs little.
         arrays = [p.to_numpy() for p in parts]
-        return cls.from_numpy({**arrays[0], **{
-            name: np.concatenate([a[name] for a in arrays]) for name in cls.FIELDS}})
+        joined = {}
+        for name in cls.FIELDS:
+            if name in cls.OPTIONAL:
+                if not any(name in a for a in arrays):
+                    continue
+                shape = parts[0].block_shape() if name in cls.BLOCKS else ()
+                for p, a in zip(parts, arrays):
+                    a.setdefault(name, np.full((len(p),) + shape, cls.OPTIONAL[name],
+                                               np.float32))
+            joined[name] = np.concatenate([a[name] for a in arrays])
+        return cls.from_numpy({**arrays[0], **joined})
 
     def to_numpy(self) -> dict:
         """Fields as NumPy arrays with the element index first: ``(K,)``,
@@ -112,6 +125,9 @@ class SoA:
         types = cls.types()
         values = {name: arrays[name].item() for name in cls.META}
         for name in cls.FIELDS:
+            if name in cls.OPTIONAL and name not in arrays:
+                values[name] = None
+                continue
             a = np.asarray(arrays[name], dtype=np.float32)
             if name in cls.BLOCKS:
                 a = a.ravel()
@@ -124,8 +140,9 @@ class SoA:
 
     @classmethod
     def empty(cls, **meta):
-        """A set of no elements."""
-        return cls(**meta, **{name: dr.zeros(t, 0) for name, t in cls.types().items()})
+        """A set of no elements (and no optional fields)."""
+        return cls(**meta, **{name: None if name in cls.OPTIONAL else dr.zeros(t, 0)
+                              for name, t in cls.types().items()})
 
 
 def to_numpy(v) -> np.ndarray:

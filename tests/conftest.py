@@ -5,6 +5,7 @@ import os
 import pathlib
 
 import mitsuba as mi
+import numpy as np
 import pytest
 
 VARIANT = os.environ.get('MI_SPLAT_VARIANT', 'llvm_ad_rgb')
@@ -40,3 +41,20 @@ def splat_integrator(**params):
 @pytest.fixture(scope='session')
 def cornell_small():
     return cornell(48)
+
+
+def sector_mask(d, rec):
+    """NumPy reference of records' directional reach (``sector_bound``):
+    for offsets ``d = p - p_k`` (..., K, 3), whether each lies within record
+    k's reach ``rec['near'][k, sector]`` toward its azimuth sector in the
+    tangent plane of ``mi.Frame3f(n_k)`` (all true without ``near``)."""
+    if 'near' not in rec:
+        return np.ones(d.shape[:-1], bool)
+    from mi_splat.records import SECTORS
+    frame = mi.Frame3f(mi.Vector3f(np.asarray(rec['n'], np.float32).T))
+    s, t = np.array(frame.s).T, np.array(frame.t).T                 # (K, 3)
+    phi = np.arctan2(np.sum(d * t, -1), np.sum(d * s, -1)) % (2 * np.pi)
+    sector = np.minimum((phi * SECTORS / (2 * np.pi)).astype(int), SECTORS - 1)
+    reach = np.take_along_axis(np.broadcast_to(rec['near'], d.shape[:-2] + rec['near'].shape),
+                               sector[..., None], -1)[..., 0]
+    return np.linalg.norm(d, axis=-1) <= reach

@@ -81,3 +81,23 @@ def test_cache_keeps_its_accuracy(tmp_path):
     assert loaded.accuracy == 0.3 and len(loaded) == len(integ.cache)
     with pytest.raises(ValueError, match='accuracy 0.1'):
         loaded.append(integ.cache.records, 0.1)
+
+
+def test_directional_reaches_survive_save_and_load(tmp_path):
+    """Records with ``sector_bound``'s reaches save and load with them (and
+    splat the same); a cache whose reaches hold NaN is refused."""
+    scene = cornell(32)
+    integ = splat_integrator(hemisphere_samples=32, sector_bound=1.0)
+    mi.render(scene, integrator=integ, spp=1)
+    arrays = integ.cache.to_numpy()
+    assert np.isinf(arrays['near']).any() and np.isfinite(arrays['near']).any()
+    path = tmp_path / 'records.npz'
+    integ.cache.save(path)
+    loaded = RecordCache.load(path)
+    np.testing.assert_array_equal(loaded.to_numpy()['near'], arrays['near'])
+    np.testing.assert_allclose(np.array(integ.splat(loaded, scene)),
+                               np.array(integ.splat(integ.cache, scene)), rtol=1e-5, atol=1e-7)
+    arrays['near'][0, 0] = np.nan
+    np.savez(tmp_path / 'bad.npz', **arrays)
+    with pytest.raises(ValueError, match="'near'"):
+        RecordCache.load(tmp_path / 'bad.npz')

@@ -5,7 +5,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import cornell, splat_integrator
+from conftest import cornell, sector_mask, splat_integrator
 from mi_splat.gather import RecordGrid, gather
 from mi_splat.splat import BEHIND_TOLERANCE, W_MAX, Weighting
 
@@ -18,7 +18,7 @@ def brute_force(rec, p, n, a, smooth=False, kappa=1.0):
     w = 1.0 / np.maximum(err, 1.0 / W_MAX)
     front = np.einsum('pkc,pkc->pk', d, 0.5 * (n[:, None] + rec['n'][None])) \
         < -BEHIND_TOLERANCE * a * rec['R'][None]
-    ok = (w >= 1.0 / a) & ~front
+    ok = (w >= 1.0 / a) & ~front & sector_mask(d, rec)
     cross = np.cross(rec['n'][None], n[:, None])             # n_k x n
     E = rec['E'][None] + np.einsum('kcj,pkj->pkc', rec['grad_r'], cross) \
         + np.einsum('kcj,pkj->pkc', rec['grad_t'], d)
@@ -29,11 +29,12 @@ def brute_force(rec, p, n, a, smooth=False, kappa=1.0):
     return np.where(sw[:, None] > 0, sE / np.where(sw > 0, sw, 1.0)[:, None], 0.0), sw
 
 
-@pytest.mark.parametrize('a, smooth, kappa', [(0.15, False, 1.0), (0.4, True, 1.0),
-                                              (0.15, False, 0.25)])
-def test_gather_equals_bruteforce(a, smooth, kappa):
+@pytest.mark.parametrize('a, smooth, kappa, sectors', [
+    (0.15, False, 1.0, 0.0), (0.4, True, 1.0, 0.0), (0.15, False, 0.25, 0.0),
+    (0.15, False, 0.25, 1.0)])
+def test_gather_equals_bruteforce(a, smooth, kappa, sectors):
     scene = cornell(48)
-    integ = splat_integrator(accuracy=a, hemisphere_samples=64)
+    integ = splat_integrator(accuracy=a, hemisphere_samples=64, sector_bound=sectors)
     mi.render(scene, integrator=integ, spp=1)
     records = integ.cache.records
     rec = {k: v.astype(np.float64) for k, v in records.to_numpy().items()}

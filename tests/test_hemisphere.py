@@ -199,3 +199,34 @@ def test_grazing_bound_keeps_records_short_of_contacts(wall_scene):
     open_free = radii(floor, settings, px)
     assert np.all(open_free < 50)                    # set by the patch, not the bounds
     assert np.array_equal(open_free, radii(floor, bounded, px))
+
+
+def test_sector_bound_stops_records_at_the_wall_only(wall_scene):
+    """``sector_bound``: a floor record's reach toward the wall's foot (the
+    azimuth sector of +x) is the distance d to it (soft minimum, between
+    0.45 d and 1.1 d as for ``grazing_bound``); in every sector that faces
+    away from the wall its grazing rays escape and the reach is unbounded;
+    R_k itself is untouched (the reaches apply after the clamps)."""
+    import dataclasses
+    from mi_splat.records import SECTORS
+    x = np.array([-0.5, 0.0, 0.5, 0.8])
+    d = 1.0 - x
+    settings = RecordSettings(Stratification(16, 32), min_radius=1e-4, max_radius=1e4)
+    sectored = dataclasses.replace(settings, sector_bound=1.0)
+    n = len(x)
+    pts = RecordPoints(mi.Point3f(mi.Float(x), 0.0, 0.0), mi.Vector3f(0, 1, 0),
+                       mi.Vector3f(0, 1, 0), mi.Float(np.full(n, 0.01)))
+    plain = compute_records(wall_scene, pts, settings, 1.0, seed=3)[0].to_numpy()
+    rec = compute_records(wall_scene, pts, sectored, 1.0, seed=3)[0].to_numpy()
+    assert 'near' not in plain and rec['near'].shape == (n, SECTORS)
+    np.testing.assert_array_equal(rec['R'], plain['R'])
+    frame = mi.Frame3f(mi.Vector3f(0, 1, 0))
+    s, t = np.array(frame.s).ravel(), np.array(frame.t).ravel()
+    centre = 2 * np.pi * (np.arange(SECTORS) + 0.5) / SECTORS
+    direction = np.cos(centre)[:, None] * s + np.sin(centre)[:, None] * t
+    toward = int(np.argmax(direction[:, 0]))          # the sector nearest +x
+    assert np.all(rec['near'][:, toward] <= 1.1 * d / np.cos(np.pi / SECTORS))
+    assert np.all(rec['near'][:, toward] >= 0.45 * d)
+    away = direction[:, 0] < -np.sin(np.pi / SECTORS)  # wholly in the -x half
+    assert away.sum() >= SECTORS // 2 - 1
+    assert np.all(np.isinf(rec['near'][:, away]))

@@ -4,7 +4,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import cornell, splat_integrator
+from conftest import cornell, sector_mask, splat_integrator
 from mi_splat import gbuffer, splat
 from mi_splat.gbuffer import SampleGrid
 from mi_splat.records import RecordCache
@@ -32,6 +32,7 @@ def gather_numpy(gb, rec, a, smooth=False, kappa=1.0):
     w = 1.0 / np.maximum(err, 1.0 / splat.W_MAX)                              # Eq. (2)
     front = np.sum(d * 0.5 * (n + nk), -1) < -splat.BEHIND_TOLERANCE * a * Rk
     ok = (w >= 1.0 / a) & ~front & gb['valid'][:, None]                       # Eq. (3)
+    ok &= sector_mask(d, rec)
     cross = np.cross(nk, n)
     E = rec['E'][None] + np.einsum('kcj,ikj->ikc', rec['grad_r'], cross) \
         + np.einsum('kcj,ikj->ikc', rec['grad_t'], d)                       # Eq. (8)
@@ -42,11 +43,12 @@ def gather_numpy(gb, rec, a, smooth=False, kappa=1.0):
     return np.where(sw[:, None] > 0, sE / np.maximum(sw, 1e-30)[:, None], 0.0), sw
 
 
-@pytest.mark.parametrize('weighting, kappa', [('smooth', 1.0), ('paper', 1.0), ('paper', 0.25)])
-def test_splat_equals_gather(cornell_small, weighting, kappa):
+@pytest.mark.parametrize('weighting, kappa, sectors', [
+    ('smooth', 1.0, 0.0), ('paper', 1.0, 0.0), ('paper', 0.25, 0.0), ('paper', 0.25, 1.0)])
+def test_splat_equals_gather(cornell_small, weighting, kappa, sectors):
     a = 0.2
     integ = splat_integrator(accuracy=a, hemisphere_samples=64, max_radius=12,
-                             weighting=weighting, normal_weight=kappa)
+                             weighting=weighting, normal_weight=kappa, sector_bound=sectors)
     mi.render(cornell_small, integrator=integ, spp=2)
     assert len(integ.cache) > 50
     img = np.array(integ.splat(integ.cache, cornell_small))
@@ -59,6 +61,12 @@ def test_splat_equals_gather(cornell_small, weighting, kappa):
     scale = np.maximum(np.abs(ref), 1e-3 * np.abs(ref).max())
     assert np.max(np.abs(img - ref) / scale) < 1e-4
     assert np.all(img[~covered] == 0)
+    if sectors:                          # the reaches cut pairs that pass Eq. (3)
+        rec = integ.cache.to_numpy()
+        assert np.isfinite(rec['near']).mean() > 0.3
+        _, sw_all = gather_numpy(gb, {k: v for k, v in rec.items() if k != 'near'}, a,
+                                 weighting == 'smooth', kappa)
+        assert np.mean(sw < 0.999 * sw_all) > 0.02
 
 
 def test_record_outside_weight_bound_contributes_nothing(cornell_small):
