@@ -12,7 +12,9 @@ configuration).  Per
 configuration: one compiling render, then two warm renders with fresh caches
 (seeds 1 and 2); prints the records, the faster time, relMSE against the
 cached ``path`` reference and relMSE less the reference's own noise
-("net"), placement passes and the record stage's seconds.  The tables of
+("net"), placement passes and the record stage's seconds; then over both
+seeds the mean records and net error, the median time and time x net
+error (a speedup over ``path`` at equal error goes as its inverse).  The tables of
 docs/measurements.md ("Fewer records") come from this loop.  ``--scene
 lawn``: a ground under a sun and a sky with 1,600 thin poles (cylinders,
 one BSDF each), no reference (records, time and passes only): the case
@@ -24,6 +26,7 @@ import ast
 import pathlib
 
 import mitsuba as mi
+import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -77,17 +80,24 @@ def main():
             setattr(module, attr, kw.pop(name))
         integ = mi.load_dict({'type': 'radiance_cache_splat', **kw})
         timed_render(scene, integ, args.spp, 0)
-        times = []
+        times, nets, counts = [], [], []
         for seed in (1, 2):
             integ.clear_cache()
             img, secs = timed_render(scene, integ, args.spp, seed)
             times.append(secs)
+            counts.append(integ.stats['records'])
+            if ref is not None:
+                nets.append(relmse(img, ref.image) - ref.noise())
         st = integ.stats
         error = '' if ref is None else \
-            f"  relMSE {relmse(img, ref.image):.3e}  net {relmse(img, ref.image) - ref.noise():.3e}"
+            f"  relMSE {relmse(img, ref.image):.3e}  net {nets[-1]:.3e}"
+        # over both seeds: mean records and net error, median time, their product
+        mean = '' if ref is None else \
+            (f"  | both seeds: records {np.mean(counts):.0f}, {np.median(times):.2f} s, "
+             f"net {np.mean(nets):.3e}, time x net {np.median(times) * np.mean(nets):.3e}")
         print(f"{config:50s} records {st['records']:6d}  {min(times):.2f} s{error}"
               f"  passes {st['passes']}  record stage {st['seconds']['records']:.2f} s"
-              f"  direct {st['seconds']['direct']:.2f} s", flush=True)
+              f"  direct {st['seconds']['direct']:.2f} s{mean}", flush=True)
         for module, attr, value in saved:
             setattr(module, attr, value)
     placement.MIN_CELL = default_cell
