@@ -200,12 +200,13 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             ctx = self.bind(scene)
         try:
             parts = prepare(sensor, seed, spp, self.settings.band_samples)
+            settings, record_settings = self._for_film(sensor.film())
             for sampler, grid in parts:
                 left = None if budget is None else max(0, budget - sum(
                     st['new_records'] + st['new_radiance_records'] for st in stats))
-                gb, grid, layers, st = render_samples(ctx, self._kinds(ctx), self.settings,
-                                                      sensor, sampler, grid, seed, timer, left,
-                                                      plain)
+                gb, grid, layers, st = render_samples(ctx, self._kinds(ctx, record_settings),
+                                                      settings, sensor, sampler, grid, seed,
+                                                      timer, left, plain)
                 bands.append(_develop(sensor.film(), grid, gb, layers, plain, alpha))
                 stats.append(st)
                 del gb, layers            # (a band's samples are freed before the next)
@@ -224,19 +225,32 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         return Weighting(s.accuracy, s.weighting == 'smooth',
                          s.normal_weight if s.gradients else 1.0)
 
-    def _kinds(self, ctx: SceneContext) -> list:
+    def _for_film(self, film) -> tuple:
+        """The settings and record settings for rendering onto ``film``:
+        ``min_radius='auto'`` resolved to pixels for its size (at most
+        ``max_radius``)."""
+        s = self.settings
+        if s.min_radius != 'auto':
+            return s, self.record_settings
+        pixels = min(params.min_radius_pixels('auto', film.size()), s.max_radius)
+        return (dataclasses.replace(s, min_radius=pixels),
+                dataclasses.replace(self.record_settings, min_radius=pixels))
+
+    def _kinds(self, ctx: SceneContext, record_settings: RecordSettings | None = None) -> list:
         """The kinds of record this scene needs: none where ``max_depth`` < 3,
         irradiance records, and radiance records where a BSDF has a cached
-        glossy lobe."""
+        glossy lobe; their records computed with ``record_settings`` (the
+        plugin's, by default)."""
         s = self.settings
+        rs = record_settings or self.record_settings
         if not self._indirect_enabled:
             return []
         kinds = [IrradianceKind(self.cache, self._irradiance_weighting(),
-                                self.record_settings, ctx.routing, s.gradients, self._path)]
+                                rs, ctx.routing, s.gradients, self._path)]
         if ctx.materials.cached:
             kinds.append(RadianceKind(
                 self.radiance_cache, Weighting(s.radiance_accuracy, s.weighting == 'smooth'),
-                self.record_settings, ctx.routing, s.gradients, self._path, ctx.materials))
+                rs, ctx.routing, s.gradients, self._path, ctx.materials))
         return kinds
 
     @property

@@ -12,6 +12,7 @@ at load time.
 from __future__ import annotations
 
 import dataclasses
+import math
 import textwrap
 from dataclasses import dataclass
 
@@ -19,6 +20,20 @@ import mitsuba as mi
 import numpy as np
 
 from . import hsh, lights
+
+# min_radius='auto': this many pixels at a film of 1000 x 1000, scaled by the
+# square root of the film's size (docs/measurements.md, "The joint chart")
+MIN_RADIUS_AT_1000 = 8.0
+
+
+def min_radius_pixels(value, film_size) -> float:
+    """The ``min_radius`` in pixels for a film of ``film_size`` (width,
+    height): the number itself, or for ``'auto'`` MIN_RADIUS_AT_1000
+    sqrt(sqrt(width height) / 1000)."""
+    if value != 'auto':
+        return float(value)
+    side = math.sqrt(float(film_size[0]) * float(film_size[1]))
+    return MIN_RADIUS_AT_1000 * math.sqrt(side / 1000.0)
 
 AOV_LAYERS = ('direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
 
@@ -29,7 +44,9 @@ class Param:
     ``lo``/``hi`` bound numbers (``lo`` may name another parameter),
     ``lo_open`` excludes ``lo``, ``exclude`` lists forbidden values (with
     ``rule`` as the error's wording), ``choices`` the accepted strings and
-    ``auto`` lets an ``int`` parameter be the string ``'auto'``."""
+    ``auto`` lets a number parameter be the string ``'auto'`` (a ``lo``
+    naming an ``'auto'`` parameter then only asks for a positive value at
+    load time)."""
     name: str
     kind: type
     default: object
@@ -86,10 +103,13 @@ class Param:
             raise ValueError(f"{self._who} must be {what}, got {value!r}")
         value = kind(value)
         lo = values[self.lo] if isinstance(self.lo, str) else self.lo
-        low = lo is not None and (value < lo or (self.lo_open and value == lo))
+        lo_open = self.lo_open
+        if lo == 'auto':            # (resolved at render time, where it is clipped)
+            lo, lo_open = 0.0, True
+        low = lo is not None and (value < lo or (lo_open and value == lo))
         high = self.hi is not None and value > self.hi
         if not np.isfinite(value) or low or high:
-            lo_s = '' if lo is None else (f'> {lo}' if self.lo_open else f'>= {lo}')
+            lo_s = '' if lo is None else (f'> {lo}' if lo_open else f'>= {lo}')
             if isinstance(self.lo, str):
                 lo_s += f" (its '{self.lo}')"
             hi_s = '' if self.hi is None else f'<= {self.hi}'
@@ -103,7 +123,7 @@ class Param:
         """This parameter's row of a Mitsuba ``pluginparameters`` table."""
         kind = {float: '|float|', int: '|int|', bool: '|bool|', str: '|string|'}[self.kind]
         if self.auto:
-            kind = '|int| or |string|'
+            kind += ' or |string|'
         if self.kind is bool:
             default = '|true|' if self.default else '|false|'
         elif isinstance(self.default, str):
@@ -138,13 +158,17 @@ PARAMETERS = (
         "luminance), exceeds this gets a second, independent set of "
         "``hemisphere_samples`` rays (against the blotches of small bright sources "
         "that few rays see); 0: off.")),
-    Param('min_radius', float, 4.0, lo=0.0, lo_open=True, doc=(
+    Param('min_radius', float, 'auto', lo=0.0, lo_open=True, auto=True, doc=(
         "Smallest splat radius a R_k of a record, in pixels at the record's depth in the "
         "view that created it (screen-space clamping of R_k, Tabellion and Lamorlette "
         "2004): it bounds the record count in concave corners, where R_k tends to zero. "
         "It holds along the short axis of the record's projected disc too, for surfaces "
         "seen at up to 60 degrees from the view (``mi_splat.gbuffer.GRAZING_COS``), so "
-        "that records seen at an angle are not slivers.")),
+        "that records seen at an angle are not slivers. ``'auto'``: "
+        f"{MIN_RADIUS_AT_1000:g} sqrt(s / 1000) pixels for a film of s = sqrt(width x "
+        "height) pixels (8 at 1000 x 1000, 5.7 at 512 x 512, 2.9 at 128 x 128; at most "
+        "``max_radius``): the clamp's best size on the speed-against-accuracy chart grows "
+        "as the square root of the image's (docs/measurements.md).")),
     Param('radius', str, 'harmonic', choices=('harmonic', 'radiance', 'hemicube'), doc=(
         "How an irradiance record's R_k comes from its rays: ``'harmonic'``, the "
         "harmonic mean of their hit distances (Ward 1988, the paper); ``'radiance'``, "
@@ -153,7 +177,7 @@ PARAMETERS = (
         "mean under uniform light); ``'hemicube'``, the harmonic mean over the rays with "
         "sin^2 theta <= 0.8, what the paper's 64 x 64 rasterized hemisphere sees (larger R_k, "
         "fewer records, more error: measured in docs/measurements.md).")),
-    Param('grazing_bound', float, 0.0, lo=0.0, doc=(
+    Param('grazing_bound', float, 1.0, lo=0.0, doc=(
         "Irradiance records' reach a R_k at most this times the distance to the nearest "
         "surface the record's rays meet below 45 degrees' elevation (a soft minimum, "
         "never above the nearest): an open floor's records stop short of the contact "
@@ -162,7 +186,7 @@ PARAMETERS = (
         "(docs/measurements.md), at the benchmarks' accuracies: 1 lowers time x error by "
         "19% on Sibenik and 10% on the Table 1 Sponza, at half again as many records; 3% "
         "worse on the sun-and-sky Sponza, the same on the Cornell boxes; so off by default.")),
-    Param('sector_bound', float, 0.0, lo=0.0, doc=(
+    Param('sector_bound', float, 2.0, lo=0.0, doc=(
         "Irradiance records' reach, toward each of 8 azimuth sectors of their tangent "
         "plane, at most this times the distance to the nearest surface their rays meet "
         "there below 45 degrees' elevation (the soft minimum of ``grazing_bound``), "
@@ -322,7 +346,7 @@ def markdown_table() -> str:
     """The parameter table as Markdown (``docs/parameters.md``)."""
     rows = ['| name | type | default | meaning |', '|---|---|---|---|']
     for p in PARAMETERS:
-        kind = 'int or `auto`' if p.auto else p.kind.__name__
+        kind = f'{p.kind.__name__} or `auto`' if p.auto else p.kind.__name__
         default = f'`{p.default!r}`' if isinstance(p.default, str) else f'`{p.default}`'
         rows.append(f'| `{p.name}` | {kind} | {default} | {p.doc.replace("|", "/")} |')
     return '\n'.join(rows) + '\n'

@@ -6,6 +6,7 @@ import pytest
 
 from conftest import cornell, splat_integrator
 from mi_splat import RecordCache
+from mi_splat.records import SECTORS
 
 
 def moved_sensor(x):
@@ -53,7 +54,7 @@ def test_save_load_round_trip(tmp_path):
     arrays = integ.cache.to_numpy()
     K = len(integ.cache)
     shapes = {'p': (K, 3), 'n': (K, 3), 'E': (K, 3), 'R': (K,), 'grad_r': (K, 3, 3),
-              'grad_t': (K, 3, 3)}
+              'grad_t': (K, 3, 3), 'near': (K, SECTORS)}
     assert {k: v.shape for k, v in arrays.items()} == shapes
     path = tmp_path / 'records.npz'
     integ.cache.save(path)

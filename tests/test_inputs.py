@@ -11,7 +11,7 @@ BAD = [
     ('accuracy', 0.0), ('accuracy', -0.1), ('accuracy', 1.5), ('accuracy', 'high'),
     ('accuracy', float('nan')), ('max_depth', 0), ('max_depth', -2),
     ('hemisphere_samples', 0), ('hemisphere_samples', 4), ('min_radius', 0.0),
-    ('min_radius', -1.0), ('max_radius', 1.0), ('emitter_samples', -1),
+    ('min_radius', -1.0), ('min_radius', 'big'), ('max_radius', 0.0), ('emitter_samples', -1),
     ('bsdf_samples', -3), ('max_records', 0), ('max_passes', 0),
     ('placement', 'random'), ('gradients', 'yes'), ('direct_light', 'shadowmap'),
     ('direct_supersampling', 0), ('direct_supersampling', 65), ('direct_supersampling', 1.5),
@@ -74,7 +74,10 @@ def test_no_nan_or_inf_in_any_layer():
         assert np.all(np.isfinite(img)), name
         assert img.min() >= 0, name
     for name, arr in integ.cache.to_numpy().items():
-        assert np.all(np.isfinite(arr)), name
+        if name == 'near':        # sector_bound's reaches: inf where nothing was met
+            assert np.all(arr > 0) and np.isinf(arr).any() and np.isfinite(arr).any()
+        else:
+            assert np.all(np.isfinite(arr)), name
 
 
 @pytest.mark.parametrize('what', ['text', 'one_array', 'missing', 'shape', 'nan'])

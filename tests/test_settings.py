@@ -34,9 +34,12 @@ def test_parameter(p):
         return
     rejected(p.name, 'many')
     lo = integ.parameters()[p.lo] if isinstance(p.lo, str) else p.lo
+    lo_open = p.lo_open
+    if lo == 'auto':             # bounded by an 'auto' parameter: positive at load time
+        lo, lo_open = 0.0, True
     if lo is not None:
-        rejected(p.name, lo if p.lo_open else lo - 1)
-        ok = lo + (0.5 if p.kind is float else 1) if p.lo_open else lo
+        rejected(p.name, lo if lo_open else lo - 1)
+        ok = lo + (0.5 if p.kind is float else 1) if lo_open else lo
         if p.hi is not None:
             ok = min(ok, p.hi)
         if ok not in p.exclude:
@@ -74,3 +77,29 @@ def test_parameters_doc_is_the_table():
     from conftest import ROOT
     from mi_splat.settings import markdown_table
     assert markdown_table() in (ROOT / 'docs' / 'parameters.md').read_text()
+
+
+def test_auto_min_radius_scales_with_the_film():
+    """``min_radius='auto'`` is 8 sqrt(s / 1000) pixels for a film of
+    s = sqrt(width height) pixels, at most ``max_radius``: at 250 x 250 the
+    same records as 4 pixels given outright."""
+    import mitsuba as mi
+    import numpy as np
+
+    from conftest import cornell
+    from mi_splat.settings import min_radius_pixels
+    assert min_radius_pixels('auto', (1000, 1000)) == 8.0
+    assert min_radius_pixels('auto', (2000, 500)) == 8.0
+    assert min_radius_pixels('auto', (512, 512)) == pytest.approx(5.724, abs=1e-3)
+    assert min_radius_pixels(3.0, (512, 512)) == 3.0
+    scene = cornell(250)
+    caches = []
+    for params in ({}, {'min_radius': 4.0}, {'max_radius': 3.0},
+                   {'min_radius': 3.0, 'max_radius': 3.0}):
+        integ = splat_integrator(hemisphere_samples=32, **params)
+        mi.render(scene, integrator=integ, spp=1, seed=1)
+        caches.append(integ.cache.to_numpy())
+    for a, b in ((0, 1), (2, 3)):
+        for k in caches[a]:
+            np.testing.assert_array_equal(caches[a][k], caches[b][k])
+    assert len(caches[2]['R']) > len(caches[0]['R'])
