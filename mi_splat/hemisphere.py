@@ -69,7 +69,7 @@ class RecordSettings:
     radius: str = 'harmonic'  # how irradiance records' R_k comes from their rays
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront
     refine: float = 0.0     # relative standard error that earns a record a second set of rays
-    grazing_bound: float = 0.0  # a R_k <= this x the nearest hit below 45 degrees (0: none)
+    grazing_bound: float = 0.0  # R_k <= this x the nearest hit below 45 degrees (0: none)
     sector_bound: float = 0.0   # the same per azimuth sector, after the clamps (0: none)
 
 

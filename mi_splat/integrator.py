@@ -277,8 +277,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
     def recompute_records(self, scene: mi.Scene, hemisphere_samples: int, seed: int = 0):
         """The current records recomputed with ``hemisphere_samples`` rays
-        each, at the same positions, normals and radii (so that they cover
-        exactly the same samples): a cache with less noise inside its
+        each, at the same positions, normals, radii and directional reaches
+        (so that they cover exactly the same samples): a cache with less noise inside its
         records and the same interpolation, for the error budget.  Returns
         ``(RecordCache, RadianceCache)``."""
         ctx = self.bind(scene)
@@ -295,6 +295,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                     points = RecordPoints(records.p, records.n, records.n, ones, records.R)
                     key = (-1, int(seed), 0) + kind.seed_tag
                     new, _ = kind.compute(scene, points, hash(key) & 0x7FFFFFFF, rich)
+                    if getattr(records, 'near', None) is not None:
+                        new.near = records.near      # (sector_bound's reaches, as the radii)
                     out[kind.name].append(new, kind.accuracy)
         finally:
             self.release()

@@ -175,10 +175,10 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     else:
         R = dr.select(inv_r_sum > 0, count / inv_r_sum, dr.inf)   # harmonic mean distance
     if settings.grazing_bound > 0:
-        # a R_k <= grazing_bound x the nearest surface the record sees at
-        # grazing angles: an open-floor record's sphere stops short of the
-        # contact lines around it, which its harmonic mean hardly sees
-        R = dr.minimum(R, settings.grazing_bound * _soft_nearest(sums[25]) / accuracy)
+        # R_k <= grazing_bound x the nearest surface the record sees at
+        # grazing angles: an open-floor record's sphere (a R_k) stops short
+        # of the contact lines around it, which its harmonic mean hardly sees
+        R = dr.minimum(R, settings.grazing_bound * _soft_nearest(sums[25]))
     R = clamp_radius(R, points, settings, accuracy)
     near = None
     if sectors is not None:

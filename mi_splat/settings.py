@@ -177,15 +177,16 @@ PARAMETERS = (
         "mean under uniform light); ``'hemicube'``, the harmonic mean over the rays with "
         "sin^2 theta <= 0.8, what the paper's 64 x 64 rasterized hemisphere sees (larger R_k, "
         "fewer records, more error: measured in docs/measurements.md).")),
-    Param('grazing_bound', float, 1.0, lo=0.0, doc=(
-        "Irradiance records' reach a R_k at most this times the distance to the nearest "
-        "surface the record's rays meet below 45 degrees' elevation (a soft minimum, "
-        "never above the nearest): an open floor's records stop short of the contact "
-        "lines around them (column bases, wall feet), where the harmonic mean hardly sees "
-        "the occluder and the floor would come out too bright. 0 turns it off. Measured "
-        "(docs/measurements.md), at the benchmarks' accuracies: 1 lowers time x error by "
-        "19% on Sibenik and 10% on the Table 1 Sponza, at half again as many records; 3% "
-        "worse on the sun-and-sky Sponza, the same on the Cornell boxes; so off by default.")),
+    Param('grazing_bound', float, 6.7, lo=0.0, doc=(
+        "Irradiance records' R_k at most this times the distance to the nearest surface "
+        "the record's rays meet below 45 degrees' elevation (a soft minimum, never above "
+        "the nearest), so that its reach a R_k is at most a times this times that "
+        "distance: an open floor's records stop short of the contact lines around them "
+        "(column bases, wall feet), where the harmonic mean hardly sees the occluder and "
+        "the floor would come out too bright. The bound is on R_k, not on the reach, so "
+        "the accuracy a scales it as it scales the rest. 0 turns it off. The default (a "
+        "reach of at most that distance at a = 0.15) was chosen with ``sector_bound`` and "
+        "``min_radius`` on the joint chart of five scenes (docs/measurements.md).")),
     Param('sector_bound', float, 2.0, lo=0.0, doc=(
         "Irradiance records' reach, toward each of 8 azimuth sectors of their tangent "
         "plane, at most this times the distance to the nearest surface their rays meet "

@@ -145,6 +145,22 @@ def test_noisy_records_get_a_second_set_of_rays():
     assert errors['all refined'][1] < 0.7 * errors['one set'][1], errors
 
 
+def test_recomputed_records_keep_their_reach():
+    """The error budget's recomputation (more rays at the same records)
+    keeps positions, normals, radii and ``sector_bound``'s reaches, so that
+    the records cover exactly the same samples; only E and the gradients
+    change."""
+    scene = cornell(32)
+    integ = splat_integrator(accuracy=0.3)
+    mi.render(scene, integrator=integ, spp=1)
+    before = integ.cache.to_numpy()
+    after = integ.recompute_records(scene, 2048)[0].to_numpy()
+    assert np.isfinite(before['near']).any()
+    for k in ('p', 'n', 'R', 'near'):
+        np.testing.assert_array_equal(after[k], before[k])
+    assert not np.array_equal(after['E'], before['E'])
+
+
 @pytest.mark.parametrize('radius, expected', [
     # r = h / cos(theta) under cosine-distributed rays: 1 / E[cos] = 3 / 2
     ('harmonic', 1.5),
@@ -168,7 +184,7 @@ def test_harmonic_mean_distance_under_a_ceiling(radius, expected):
 
 
 def test_grazing_bound_keeps_records_short_of_contacts(wall_scene):
-    """``grazing_bound``: a floor record's reach a R_k stays within the
+    """``grazing_bound``: a floor record's R_k (its reach at a = 1) stays within the
     nearest surface its grazing rays meet, here the wall's foot at distance
     d (a soft minimum over the rays below 45 degrees: at most the nearest
     hit, at least half of it for these ray counts), where the harmonic mean
