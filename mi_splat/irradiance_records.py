@@ -203,6 +203,16 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     return records, rays
 
 
+def _ring_tan(j, M):
+    """The mean of tan(theta) over ring j of M cosine-distributed rings
+    (sin^2 theta uniform in [j / M, (j + 1) / M]): M (F((j + 1) / M) - F(j / M)),
+    F(s) = asin(sqrt(s)) - sqrt(s (1 - s)), finite in the last ring too."""
+    def F(s):
+        s = dr.clip(s, 0.0, 1.0)
+        return dr.asin(dr.sqrt(s)) - dr.safe_sqrt(s * (1.0 - s))
+    return M * (F((j + 1.0) / M) - F(j / M))
+
+
 def _soft_nearest(sum_rp):
     """(sum r^-GRAZING_P)^(-1 / GRAZING_P): the soft minimum of the grazing
     hits' distances (inf where there are none)."""
@@ -261,7 +271,7 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         r_j = dr.gather(mi.Float, r, idx)
         L_km = dr.gather(mi.Color3f, L, base + j * N + km)
         r_km = dr.gather(mi.Float, r, base + j * N + km)
-        sin_t, cos_t, sin_p, cos_p = cell_direction(j, k, jitter(idx, seed_u), M, N)
+        _, _, sin_p, cos_p = cell_direction(j, k, jitter(idx, seed_u), M, N)
 
         jf = mi.Float(j)
         sin_lo, cos_lo = dr.sqrt(jf / M), dr.safe_sqrt(1.0 - jf / M)   # theta_{j-}
@@ -276,9 +286,13 @@ def _reduce_columns(points, L, r, M, N, seed_u):
         gt += _outer((L_j - L_prev) * w_theta, u_k) + _outer((L_j - L_km) * w_phi, v_km)
         # Rotational gradient: derivative of the cosine-weighted integral under
         # a rotation of the normal, with the cosine-distributed samples:
-        # (pi / S) sum L tan(theta) v_phi
+        # (pi / S) sum L tan(theta) v_phi, tan(theta) taken as its mean over
+        # the cell's ring (Ward and Heckbert weigh each cell by its ring's
+        # tan): the jittered sample's own tan is unbounded in the last ring,
+        # where cos(theta) reaches 0, and one bright grazing ray there gave a
+        # record a gradient 3,500 times its irradiance (docs/measurements.md)
         v_phi = _frame_vector(frame, -sin_p, cos_p)
-        gr += _outer(L_j * ((dr.pi / S) * sin_t / dr.maximum(cos_t, 1e-6)), v_phi)
+        gr += _outer(L_j * ((dr.pi / S) * _ring_tan(jf, M)), v_phi)
         E += L_j
         inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
         inv_r_seen += dr.select(j < seen, dr.rcp(r_j), 0.0)

@@ -246,3 +246,23 @@ def test_sector_bound_stops_records_at_the_wall_only(wall_scene):
     away = direction[:, 0] < -np.sin(np.pi / SECTORS)  # wholly in the -x half
     assert away.sum() >= SECTORS // 2 - 1
     assert np.all(np.isinf(rec['near'][:, away]))
+
+
+def test_rotational_gradient_stays_bounded_at_the_horizon():
+    """Under a uniform sky every ray brings the same radiance, so tilting a
+    floor record's normal changes nothing to first order: the rotational
+    gradient is zero but for the stratification's noise.  Its estimator
+    weighs each ray by its ring's mean tan(theta); a ray's own tan is
+    unbounded in the last ring (cos(theta) -> 0), where one sample made the
+    gradient of a sun-and-sky Sponza record 3,500 times its irradiance."""
+    from test_lights import plane_under_sky
+    scene = plane_under_sky()
+    K = 256
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(-5, 5, (K, 2))
+    pts = RecordPoints(mi.Point3f(mi.Float(xy[:, 0]), mi.Float(xy[:, 1]), 0.0),
+                       mi.Vector3f(0, 0, 1), mi.Vector3f(0, 0, 1), mi.Float(np.full(K, 0.01)))
+    settings = RecordSettings(Stratification.of(1024), min_radius=1e-4, max_radius=1e4)
+    rec = compute_records(scene, pts, settings, 1.0, seed=11)[0].to_numpy()
+    ratio = np.linalg.norm(rec['grad_r'][:, 0], axis=1) / rec['E'][:, 0]
+    assert np.all(ratio < 0.1), ratio.max()          # (the rays' own tan: 0.53)
