@@ -278,8 +278,9 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def recompute_records(self, scene: mi.Scene, hemisphere_samples: int, seed: int = 0):
         """The current records recomputed with ``hemisphere_samples`` rays
         each, at the same positions, normals, radii and directional reaches
-        (so that they cover exactly the same samples): a cache with less noise inside its
-        records and the same interpolation, for the error budget.  Returns
+        (so that they cover exactly the same samples): a cache with less
+        noise inside its records and the same interpolation, for the error
+        budget.  Returns
         ``(RecordCache, RadianceCache)``."""
         ctx = self.bind(scene)
         rich = dataclasses.replace(self.record_settings,

@@ -184,7 +184,7 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     if sectors is not None:
         # the reach toward each azimuth sector, after the screen-space
         # clamps: min_radius does not carry a record past a ledge, a step or
-        # a wall foot it saw there (splat.within_sector)
+        # a wall foot it saw there (splat.sector_test)
         near = settings.sector_bound * _soft_nearest(sectors)
     grad_r = mi.Matrix3f(*sums[4:13])
     grad_t = mi.Matrix3f(*sums[13:22])

@@ -35,6 +35,7 @@ def min_radius_pixels(value, film_size) -> float:
     side = math.sqrt(float(film_size[0]) * float(film_size[1]))
     return MIN_RADIUS_AT_1000 * math.sqrt(side / 1000.0)
 
+
 AOV_LAYERS = ('direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
 
 
