@@ -161,7 +161,6 @@ def _scan(records, table, accuracy, accumulate, kappa, p, n, active, level, cell
     """The entries lo..hi of one bucket, for each lane: those of this level
     and cell whose record passes Eq. (3) at the lane's point add to the sums.
     (The grid's arrays come as a tuple: a dataclass would be loop state.)"""
-    within_sector = sector_test(records.near)
     i = mi.UInt32(lo)
     while active & (i < hi):
         ok, k = _entry(table, i, level, cell)
@@ -170,7 +169,7 @@ def _scan(records, table, accuracy, accumulate, kappa, p, n, active, level, cell
         Rk = dr.gather(mi.Float, records.R, k, ok)
         w = record_weight(p, n, pk, nk, Rk, kappa)                       # Eq. (2)
         ok &= contributes(w, p, n, pk, nk, Rk, accuracy)                 # Eq. (3)
-        ok &= within_sector(p, pk, nk, k, ok)                           # (sector_bound)
+        ok &= sector_test(records.near, nk)(p, pk, k, ok)               # (sector_bound)
         E = extrapolate(dr.gather(mi.Color3f, records.E, k, ok),          # Eq. (8)
                         dr.gather(mi.Matrix3f, records.grad_r, k, ok),
                         dr.gather(mi.Matrix3f, records.grad_t, k, ok), p, n, pk, nk)

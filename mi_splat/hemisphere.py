@@ -63,8 +63,8 @@ class RecordSettings:
     """How records are computed (the accuracy belongs to each kind of
     record, :mod:`mi_splat.kinds`)."""
     strat: Stratification
-    min_radius: float      # bounds on the splat radius a R_k, in pixels
-    max_radius: float
+    min_radius: float      # bounds on the splat radius a R_k, in pixels (min_radius
+    max_radius: float      # 'auto' is resolved per film by the integrator)
     extra_bounces: int = 0  # bounces beyond the first (max_depth - 3)
     radius: str = 'harmonic'  # how irradiance records' R_k comes from their rays
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront

@@ -165,8 +165,7 @@ class RecordCache:
         for k in cls.RECORDS.FIELDS:
             if k not in arrays:
                 continue
-            block = empty_set.block_shape() if k in cls.RECORDS.BLOCKS else None
-            want = (K,) + (block if k in optional else empty[k].shape[1:])
+            want = (K,) + (empty_set.block_shape() if k in optional else empty[k].shape[1:])
             if arrays[k].shape != want:
                 raise ValueError(f'{who}: array {k!r} has shape {arrays[k].shape}, '
                                  f'expected {want}')

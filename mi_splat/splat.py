@@ -309,21 +309,23 @@ def contributes(w, p, n, pk, nk, Rk, accuracy):
     return (w >= 1.0 / accuracy) & ~front
 
 
-def sector_test(near):
-    """The test of a record's directional reach (``sector_bound``):
-    ``(p, pk, nk, k, active) -> Bool``, whether ``p`` lies within record
-    ``k``'s reach toward the azimuth sector of ``p - p_k`` in its tangent
-    plane (the axes of ``mi.Frame3f(n_k)``, its hemisphere rays' frame).
-    ``near`` holds SECTORS reaches per record, past which a surface the
-    record's grazing rays met there (a ledge, a step, a wall) stands between
-    it and p; without them (``None``) every p passes."""
+def sector_test(near, nk):
+    """The test of a record's directional reach (``sector_bound``) for the
+    records of normals ``nk``: ``(p, pk, k, active) -> Bool``, whether ``p``
+    lies within record ``k``'s reach toward the azimuth sector of
+    ``p - p_k`` in its tangent plane (the axes of ``mi.Frame3f(n_k)``, its
+    hemisphere rays' frame, built here once, outside a caller's loop over
+    samples).  ``near`` holds SECTORS reaches per record, past which a
+    surface the record's grazing rays met there (a ledge, a step, a wall)
+    stands between it and p; without them (``None``) every p passes."""
     if near is None:
-        return lambda p, pk, nk, k, active: mi.Bool(True)
+        return lambda p, pk, k, active: mi.Bool(True)
+    frame = mi.Frame3f(nk)
+    s, t = frame.s, frame.t
 
-    def within(p, pk, nk, k, active):
-        frame = mi.Frame3f(nk)
+    def within(p, pk, k, active):
         v = mi.Vector3f(p - pk)
-        phi = dr.atan2(dr.dot(v, frame.t), dr.dot(v, frame.s))
+        phi = dr.atan2(dr.dot(v, t), dr.dot(v, s))
         phi = dr.select(phi < 0.0, phi + dr.two_pi, phi)
         sector = dr.minimum(mi.UInt32(phi * (SECTORS / dr.two_pi)), SECTORS - 1)
         return dr.norm(v) <= dr.gather(mi.Float, near, k * SECTORS + sector, active)
@@ -437,7 +439,7 @@ def _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y, box,
     Ek = dr.gather(mi.Color3f, records.E, k, column)
     grad_r = dr.gather(mi.Matrix3f, records.grad_r, k, column)
     grad_t = dr.gather(mi.Matrix3f, records.grad_t, k, column)
-    within_sector = sector_test(records.near)
+    within_sector = sector_test(records.near, nk)   # (the record's axes, once per lane)
 
     width = grid.width
     count = mi.UInt32(dr.maximum(rows, 0)) * spp
@@ -451,7 +453,7 @@ def _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y, box,
         n = dr.gather(mi.Vector3f, gb.n, sample, active)
         w = record_weight(p, n, pk, nk, Rk, kappa)                  # Eq. (2)
         active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
-        active &= within_sector(p, pk, nk, k, active)               # (sector_bound)
+        active &= within_sector(p, pk, k, active)                   # (sector_bound)
         E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
         buffer.add(sample, accumulate(w), E, active)
         i += 1
