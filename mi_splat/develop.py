@@ -1,18 +1,22 @@
 """Film development: per-sample layers to normalised images, and to the film.
 
 :data:`LAYERS` is the one list of the layers a render makes (name, channel
-count); :func:`develop_layers` develops any of them in one pass,
-:func:`channel_names` names their channels as Mitsuba's AOVs are named, and
-:func:`to_film` puts the result into the film so that ``film.bitmap()``
-holds it (and ``Bitmap.write`` writes it).
+count); :class:`Output` develops any of them, band by band, into one image
+laid out as the film's own block (its RGB(A) channels, the weight channel,
+then the AOVs), which :func:`to_film` hands to the film so that
+``film.bitmap()`` holds it (and ``Bitmap.write`` writes it);
+:func:`channel_names` names the channels as Mitsuba's AOVs are named.
 
 The samples of the G-buffer and the direct-light stage's own camera rays
 (``direct_supersampling``) are developed with the film's reconstruction
 filter, each set normalised by its own filter weights, and added: a pixel is
 the filtered mean of the cached light over the G-buffer's samples plus the
 filtered mean of the direct light over its rays.  With a box filter every
-sample and ray lies in its own pixel, and the mean of a pixel's samples
-needs no image block (sample order is pixel-major).
+sample and ray lies in its own pixel: a pixel is the mean of its samples
+plus the mean of its direct-light rays (already one value per pixel,
+:class:`mi_splat.direct.ImageDirect`), summed straight into the output by
+the kernel that composes the samples (no image block, no per-sample layer
+in memory).
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+
+from . import jit
 
 # name: channels.  'rgb' the image; 'direct' the visible emission and direct
 # light; 'indirect' the cached bounce (diffuse and glossy); 'glossy' its
@@ -43,86 +49,136 @@ def channel_names(name: str) -> list:
     return [f'{name}.{c}' for c in 'RGB'] if LAYERS[name] == 3 else [name]
 
 
-def _block_mean(film: mi.Film, grid, pos: mi.Point2f, channels: list,
-                weight=None) -> mi.TensorXf:
-    """``channels`` accumulated at ``pos`` with the film's filter and divided
-    by the filter weights: an (H, W, C) tensor of the grid's window.  With
-    ``weight``, each entry's filter weight is scaled by it (entries that
-    sample a region more densely weigh less)."""
-    offset, size = grid.window
-    block = mi.ImageBlock(mi.ScalarVector2u(size), mi.ScalarPoint2i(offset), len(channels) + 1,
-                          film.rfilter())
-    if weight is None:
-        block.put(pos, channels + [mi.Float(1.0)])
-    else:
-        block.put(pos, [c * weight for c in channels] + [mi.Float(weight)])
-    t = block.tensor()
-    C = len(channels)
-    w = t[..., C]
-    inv = dr.select(w > 0, dr.rcp(w), 0.0)
-    return mi.TensorXf(dr.ravel(mi.ArrayXf([t[..., c].array * inv.array for c in range(C)])),
-                       shape=(t.shape[0], t.shape[1], C))
+class Output:
+    """The developed image of one render, (H, W, C + 1) over the film's
+    crop window: the layers ``names`` (``rgb`` first; ``records`` is filled
+    in by :meth:`put_records`), ``rgb`` with the film's alpha channel when
+    ``alpha``, and the film's weight channel (1) after the RGB(A) channels,
+    where Mitsuba's film block has it.  Bands develop into their rows."""
 
+    def __init__(self, film: mi.Film, names, alpha: bool = False):
+        self.film, self.names, self.alpha = film, tuple(names), alpha
+        self.w, self.h = [int(v) for v in film.crop_size()]
+        self.base = 4 if alpha else 3
+        self.C = sum(width(n, alpha) for n in self.names) + 1
+        self.data = dr.zeros(mi.Float, self.w * self.h * self.C)
+        # channel of each layer's first component in the output
+        self.at, c = {}, 0
+        for n in self.names:
+            self.at[n] = c + (1 if c >= self.base else 0)
+            c += width(n, alpha)
 
-def _pixel_mean(grid, channels: list) -> mi.TensorXf:
-    """Box filter, one sample grid per film: the mean of each pixel's samples."""
-    means = [dr.block_sum(c, grid.spp) / grid.spp if grid.spp > 1 else mi.Float(c)
-             for c in channels]
-    return mi.TensorXf(dr.ravel(mi.ArrayXf(means)),
-                       shape=(grid.height, grid.width, len(channels)))
+    def channels(self, layers: dict, gb) -> list:
+        """(output channel, value) of every per-sample channel of ``layers``."""
+        out = []
+        for name in self.names:
+            if name == 'records':
+                continue
+            v = layers[name]
+            parts = [v.x, v.y, v.z] if LAYERS[name] == 3 else [v]
+            out += [(self.at[name] + i, p) for i, p in enumerate(parts)]
+            if name == 'rgb' and self.alpha:
+                out.append((3, dr.select(gb.hit, 1.0, 0.0)))
+        return out
 
+    def put_band(self, grid, gb, layers: dict, direct):
+        """Develop one band's per-sample ``layers`` and its ``direct`` light
+        (:class:`mi_splat.direct.ImageDirect`: per pixel or per ray; the
+        per-sample form is already in ``layers``) into its rows."""
+        (ox, oy), (bw, bh) = grid.window
+        row0 = oy - int(self.film.crop_offset()[1])
+        v = jit.values(mi.UInt32, row0=row0, C=self.C, base=self.base, width=self.w)
+        box = self.film.rfilter().is_box_filter() and (grid.width, grid.height) == (bw, bh)
+        channels = self.channels(layers, gb)
+        if box:
+            self._put_box(grid, channels, direct, v)
+        else:
+            image = self._block_mean(grid, gb.positions(grid), [val for _, val in channels])
+            if direct.rays is not None:
+                L, pos, weight = direct.rays
+                rays = [self._ray_channel(c, L) for c, _ in channels]
+                image += self._block_mean(grid, pos, rays, weight)
+            self._put_image(image, [c for c, _ in channels], v)
 
-def develop_image(film: mi.Film, grid, pos: mi.Point2f, channels: list,
-                  rays=None) -> mi.TensorXf:
-    """The normalised (H, W, C) image of per-sample ``channels`` (Floats, one
-    entry per sample of ``grid``, accumulated at ``pos``), plus, when given,
-    ``rays = (ray_channels, ray_pos, ray_weight)``: values along separate
-    camera rays (the same C channels), developed on their own weights (times
-    ``ray_weight`` where not None) and added."""
-    w, h = grid.window[1]
-    box = film.rfilter().is_box_filter() and (grid.width, grid.height) == (w, h)
-    if box and rays is None:
-        return _pixel_mean(grid, channels)
-    image = _block_mean(film, grid, pos, channels)
-    if rays is not None:
-        image += _block_mean(film, grid, rays[1], rays[0], rays[2])
-    return image
+    def _ray_channel(self, c, L):
+        for n in RAY_LAYERS:
+            if n in self.at and self.at[n] <= c < self.at[n] + 3:
+                return L[c - self.at[n]]
+        return mi.Float(0.0)
 
+    def _put_box(self, grid, channels, direct, v):
+        """Box filter: each sample adds its channels over spp to its pixel
+        (atomics, reduced within SIMD packets first), the weight channel
+        and the pixel's direct light once per pixel; one kernel."""
+        d = grid.dev
+        i = dr.arange(mi.UInt32, grid.count)
+        pixel = i // d.spp
+        first = (i - pixel * d.spp) == 0
+        x, y = grid.pixel_of(i)
+        out = ((y + v.row0) * v.width + x) * v.C
+        inv = dr.rcp(mi.Float(d.spp))
+        for c, val in channels:
+            dr.scatter_reduce(dr.ReduceOp.Add, self.data, val * inv, out + c,
+                              mode=dr.ReduceMode.Local)
+        dr.scatter(self.data, 1.0, out + v.base, first)
+        if direct.pixel is not None:
+            Ld = dr.gather(mi.Color3f, direct.pixel, pixel, first)
+            for n in RAY_LAYERS:
+                if n in self.at:
+                    for k in range(3):
+                        dr.scatter_reduce(dr.ReduceOp.Add, self.data, Ld[k],
+                                          out + self.at[n] + k, first,
+                                          mode=dr.ReduceMode.Local)
+        dr.eval(self.data)
 
-def develop_layers(film: mi.Film, grid, gb, layers: dict, names, alpha: bool = False):
-    """The per-sample layers ``names`` (in that order; see :data:`LAYERS`;
-    not ``records``) of one render's ``layers`` as one normalised (H, W, C)
-    image of the grid's window, with the film's filter; ``alpha`` adds the
-    alpha channel after ``rgb``."""
-    rays = layers.get('direct_rays')
-    channels, ray_channels = [], []
-    for name in names:
-        v = layers[name]
-        parts = [v.x, v.y, v.z] if LAYERS[name] == 3 else [v]
-        channels += parts
-        if rays is not None:
-            Ld = rays[0]
-            ray_channels += [Ld.x, Ld.y, Ld.z] if name in RAY_LAYERS else \
-                [mi.Float(0.0)] * len(parts)
-        if name == 'rgb' and alpha:
-            channels.append(dr.select(gb.hit, 1.0, 0.0))
-            ray_channels += [mi.Float(0.0)] if rays is not None else []
-    return develop_image(film, grid, gb.positions(grid), channels,
-                         (ray_channels,) + tuple(rays[1:]) if rays is not None else None)
+    def _block_mean(self, grid, pos, channels, weight=None) -> mi.TensorXf:
+        """``channels`` accumulated at ``pos`` with the film's filter and
+        divided by the filter weights: an (h, w, C) tensor of the grid's
+        window.  With ``weight``, each entry's filter weight is scaled by it
+        (entries that sample a region more densely weigh less)."""
+        offset, size = grid.window
+        block = mi.ImageBlock(mi.ScalarVector2u(size), mi.ScalarPoint2i(offset),
+                              len(channels) + 1, self.film.rfilter())
+        if weight is None:
+            block.put(pos, channels + [mi.Float(1.0)])
+        else:
+            block.put(pos, [c * weight for c in channels] + [mi.Float(weight)])
+        t = block.tensor()
+        C = len(channels)
+        w = t[..., C]
+        inv = dr.select(w > 0, dr.rcp(w), 0.0)
+        return mi.TensorXf(dr.ravel(mi.ArrayXf([t[..., c].array * inv.array for c in range(C)])),
+                           shape=(t.shape[0], t.shape[1], C))
 
+    def _put_image(self, image, at, v):
+        """An (h, w, len(at)) normalised image into rows of the output."""
+        h, w = image.shape[0], image.shape[1]
+        q = dr.arange(mi.UInt32, h * w)
+        out = (q + v.row0 * v.width) * v.C
+        for j, c in enumerate(at):
+            dr.scatter(self.data, image[..., j].array, out + c)
+        dr.scatter(self.data, 1.0, out + v.base)
+        dr.eval(self.data)
 
-def with_records(image, names, alpha: bool, records: np.ndarray) -> mi.TensorXf:
-    """``image`` (developed from ``names`` without ``records``) with the
-    per-pixel ``records`` image (H, W, 1) put in its place among ``names``."""
-    at = list(names).index('records')
-    c = sum(width(n, alpha) for n in names[:at])
-    img = np.array(image).reshape(image.shape)
-    return mi.TensorXf(np.concatenate([img[..., :c], records, img[..., c:]], -1))
+    def put_records(self, records: np.ndarray):
+        """The per-pixel ``records`` image (H, W, 1) into its channel."""
+        data = np.array(self.data).reshape(self.h, self.w, self.C)
+        data[..., self.at['records']] = records[..., 0]
+        self.data = mi.Float(data.ravel())
+
+    def tensor(self) -> mi.TensorXf:
+        """The (H, W, C + 1) image, the weight channel included."""
+        return mi.TensorXf(self.data, shape=(self.h, self.w, self.C))
+
+    def layers(self) -> mi.TensorXf:
+        """The (H, W, C) image of the layers alone (no weight channel)."""
+        img = np.array(self.data).reshape(self.h, self.w, self.C)
+        return mi.TensorXf(np.delete(img, self.base, axis=-1))
 
 
 def split_layers(image, names, alpha: bool = False) -> dict:
-    """NumPy (H, W, C) images per layer of an image made by
-    :func:`develop_layers`."""
+    """NumPy (H, W, C) images per layer of an image of the layers ``names``
+    (:meth:`Output.layers`)."""
     img, out, c = np.array(image).reshape(image.shape), {}, 0
     for name in names:
         out[name] = img[..., c:c + LAYERS[name]]
@@ -130,15 +186,11 @@ def split_layers(image, names, alpha: bool = False) -> dict:
     return out
 
 
-def to_film(film: mi.Film, image: mi.TensorXf, base: int) -> mi.TensorXf:
-    """Put a normalised (H, W, C) image into ``film`` and develop it, so that
-    ``film.bitmap()`` holds it: its first ``base`` channels are the film's
-    own (RGB or RGBA), the rest its AOVs (``film.prepare``'s names); the
-    film's weight channel goes between them."""
-    h, w, C = image.shape
-    ones = dr.full(mi.Float, 1.0, h * w)
-    cols = [image[..., c].array for c in range(C)]
-    data = mi.TensorXf(dr.ravel(mi.ArrayXf(cols[:base] + [ones] + cols[base:])),
-                       shape=(h, w, C + 1))
+def to_film(film: mi.Film, data: mi.TensorXf) -> mi.TensorXf:
+    """Put an (H, W, C + 1) output (:meth:`Output.tensor`: the film's own
+    channels, its weight channel, the AOVs) into ``film`` and develop it, so
+    that ``film.bitmap()`` holds it; the developed image, evaluated."""
     film.put_block(mi.ImageBlock(tensor=data, offset=film.crop_offset(), rfilter=film.rfilter()))
-    return film.develop()
+    image = film.develop()
+    dr.eval(image)
+    return image

@@ -19,12 +19,14 @@ first-bounce indirect light; and traced glossy lobes.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import mitsuba as mi
 
 from .brdf import NOT_DIFFUSE, OTHER_LOBES
 from .lights import EmitterSet, LightRouting, shadow_ray
-from . import gbuffer, strata as st
+from . import gbuffer, jit, strata as st
 from .strata import PixelStrata
 
 
@@ -76,13 +78,14 @@ def sampled_lights(scene: mi.Scene, lights: EmitterSet, si, bsdf, ctx, emitter_s
 def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
                     emitter_point, bsdf_point, active):
     result = mi.Spectrum(0.0)
-    n_e = mi.Float(emitter_samples)
-    n_b = mi.Float(bsdf_samples)
+    counts = jit.values(mi.UInt32, e=emitter_samples, b=bsdf_samples)
+    n_e = mi.Float(counts.e)
+    n_b = mi.Float(counts.b)
 
     # ---------------------- Emitter sampling ----------------------
     if emitter_samples > 0:
         i = mi.UInt32(0)
-        while i < emitter_samples:
+        while i < counts.e:
             ds, em_weight = lights.sample(scene, si, emitter_point(i), active)
             wo = si.to_local(ds.d)
             f, bsdf_pdf = bsdf.eval_pdf(ctx, si, wo, active & (ds.pdf != 0))
@@ -93,7 +96,7 @@ def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
     # ----------------------- BSDF sampling ------------------------
     if bsdf_samples > 0:
         j = mi.UInt32(0)
-        while j < bsdf_samples:
+        while j < counts.b:
             u1, u2 = bsdf_point(j)
             bs, bsdf_weight = bsdf.sample(ctx, si, u1, u2, active)
             ok = active & (bs.pdf > 0)
@@ -215,10 +218,12 @@ def noisy_pixels(total, total_sq, n: int, bound: float) -> mi.Bool:
     variance above ``bound``: Var / (n (mean^2 + eps)), the squared relative
     error that the pixel's estimates leave, estimated from themselves.  With
     exact point lights these are the pixels across shadow edges and
-    silhouettes, where the rays of one pixel see different light."""
-    mean = total / n
-    var = dr.maximum(total_sq - total * mean, 0.0) / (n - 1)
-    return var > bound * n * (dr.square(mean) + REFINE_EPS)
+    silhouettes, where the rays of one pixel see different light.  (The
+    numbers are kernel inputs.)"""
+    v = jit.values(mi.Float, n=n, n1=n - 1, bound_n=bound * n, eps=REFINE_EPS)
+    mean = total / v.n
+    var = dr.maximum(total_sq - total * mean, 0.0) / v.n1
+    return var > v.bound_n * (dr.square(mean) + v.eps)
 
 
 @dr.syntax
@@ -247,3 +252,179 @@ def traced_lobes(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vect
         result += dr.select(follow, weight * L, 0.0) / samples
         i += 1
     return result
+
+
+# ----------------------------------------------------------------------------
+#                   The image's direct light, pixel by pixel
+# ----------------------------------------------------------------------------
+
+@dataclass
+class ImageDirect:
+    """The visible emission and direct light of a render (times the
+    sensor's weight), in one of three forms: ``pixel``, per grid pixel, the
+    mean of its rays (box filters, where every ray lies in its pixel);
+    ``sample``, per image sample (one ray each, unrefined, other filters:
+    the ray joins its sample); ``rays``, ``(L, positions, weights)`` of
+    every ray, each developed at its own film position (other filters).
+    ``refined`` counts the pixels that got more rays."""
+    pixel: mi.Color3f | None = None
+    sample: mi.Color3f | None = None
+    rays: tuple | None = None
+    refined: int = 0
+
+
+def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting,
+                 rays_per_sample: int, emitter_samples: int, bsdf_samples: int,
+                 hide_emitters: bool, refine: float, seed: int, counters) -> ImageDirect:
+    """Visible emission and direct light on ``rays_per_sample`` camera rays
+    per sample (``direct_supersampling``), each emitter by its route;
+    sub-pixel positions and light samples stratified across each pixel's
+    rays; then :data:`REFINE_FACTOR` times as many rays in the pixels whose
+    rays disagree (``refine``: the bound of :func:`noisy_pixels`; 0 or one
+    ray per pixel: none).
+
+    One lane per pixel walks its rays (:func:`_pixel_rays`), so the mean of
+    a pixel's rays is summed in registers and its variance estimated
+    there: one kernel, then one for the refined pixels.  Rays with
+    non-finite or negative light are set to zero and counted
+    (``invalid_samples`` of ``counters``)."""
+    D = rays_per_sample
+    spp = grid.spp
+    bound = refine if D * spp > 1 else 0.0
+    box = sensor.film().rfilter().is_box_filter()
+    est = (routing, emitter_samples, bsdf_samples, hide_emitters, _seed_of(seed))
+    v = jit.values(mi.UInt32, n=spp * D, extra=spp * D * (REFINE_FACTOR - 1))
+    if not box and D == 1 and not bound:
+        # one ray per sample, at the sample's own position: it joins the sample
+        L, _ = image_direct(scene, sensor, grid, routing, _sample_strata(grid, seed, 1), 1,
+                            emitter_samples, bsdf_samples, hide_emitters)
+        L = _valid(L, counters)
+        dr.eval(L)
+        return ImageDirect(sample=L)
+    pixels = grid.width * grid.height
+    index = dr.arange(mi.UInt32, pixels)
+    store = None if box else _RayStore(pixels * spp * D, index * v.n)
+    total, lum, lum_sq = _pixel_rays(scene, sensor, grid, est, index, 0, v.n, store, counters)
+    noisy = noisy_pixels(lum, lum_sq, spp * D, bound) if bound else None
+    dr.eval(total, noisy)
+    picked = jit.compress(noisy) if bound else None
+    refined = dr.width(picked) if bound else 0
+    if not refined:
+        if box:
+            return ImageDirect(pixel=total / jit.one(mi.Float, spp * D))
+        return ImageDirect(rays=(store.L, store.pos, None))
+    # the refined pixels' further rays: the points of their sequences after
+    # the first spp D (stratified with those)
+    k = dr.arange(mi.UInt32, refined)
+    more_store = None if box else _RayStore(refined * spp * D * (REFINE_FACTOR - 1),
+                                            k * v.extra)
+    more, _, _ = _pixel_rays(scene, sensor, grid, est, picked, v.n, v.extra, more_store,
+                             counters)
+    if box:
+        # (a refined pixel's mean is over F times the rays; the other
+        # entries of ``extra`` are never read)
+        extra = dr.empty(mi.Color3f, pixels)
+        for i in range(3):
+            dr.scatter(extra[i], more[i], picked)
+        dr.eval(extra)
+        n = jit.values(mi.Float, n=spp * D, nf=spp * D * REFINE_FACTOR)
+        out = dr.select(noisy, (total + extra) / n.nf, total / n.n)
+        return ImageDirect(pixel=out, refined=refined)
+    # each ray of a refined pixel weighs 1 / F, so that the filter's weighted
+    # mean does not lean towards refined pixels
+    n = pixels * spp * D
+    w = dr.select(dr.gather(mi.Bool, noisy, dr.arange(mi.UInt32, n) // v.n), 1.0 / REFINE_FACTOR,
+                  1.0)
+    w_more = dr.full(mi.Float, 1.0 / REFINE_FACTOR, dr.width(more_store.L.x))
+    rays = tuple(concat([a, b]) for a, b in ((store.L, more_store.L),
+                                             (store.pos, more_store.pos), (w, w_more)))
+    return ImageDirect(rays=rays, refined=refined)
+
+
+class _RayStore:
+    """Where :func:`_pixel_rays` writes each ray's light and film position
+    (``base + m`` for ray m of a lane)."""
+
+    def __init__(self, size: int, base):
+        self.L = dr.empty(mi.Color3f, size)
+        self.pos = dr.empty(mi.Point2f, size)
+        self.base = base
+
+
+def _seed_of(seed) -> int:
+    """The stratification seed of a render seed."""
+    return (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF
+
+
+def _sample_strata(grid, seed, per_sample):
+    lane = dr.arange(mi.UInt32, grid.count * per_sample)
+    if grid.first:
+        lane += grid.dev.first * per_sample
+    return PixelStrata(lane, grid.dev.spp * per_sample, _seed_of(seed))
+
+
+def _invalid(L) -> mi.Bool:
+    """Where ``L`` has a non-finite or negative value."""
+    bad = mi.Bool(False)
+    for c in L:
+        bad |= ~dr.isfinite(c) | (c < 0)
+    return bad
+
+
+def _valid(L, counters, active=True):
+    """``L`` with non-finite or negative values set to zero, counted."""
+    bad = _invalid(L)
+    counters.add('invalid_samples', 1, bad & active)
+    return dr.select(bad, 0.0, L)
+
+
+@dr.syntax
+def _pixel_rays(scene, sensor, grid, est, pixel, first, count, store, counters):
+    """For each lane's grid pixel ``pixel``: its rays ``first .. first +
+    count - 1`` (points of the pixel's stratified sequence, continued past
+    its first ``spp D`` for refinement): the sum of their light, of its
+    luminance and of its squared luminance, and, with ``store``, each ray's
+    light and film position."""
+    routing, emitter_samples, bsdf_samples, hide_emitters, seed = est
+    qg = pixel + grid.dev.first // grid.dev.spp          # the pixel in the whole film
+    sample = pixel * grid.dev.spp                        # (its first sample: its position)
+    # (a frozen dataclass read in a symbolic loop would be taken for loop state)
+    hidden = jit.Hidden(grid)
+    total = mi.Color3f(0.0)
+    lum = mi.Float(0.0)
+    lum_sq = mi.Float(0.0)
+    invalid = mi.UInt32(0)
+    m = mi.UInt32(0)
+    while m < count:
+        strata = PixelStrata.continued(qg, first + m, seed)
+        L, pos = image_direct(scene, sensor, hidden.value, routing, strata, 1, emitter_samples,
+                              bsdf_samples, hide_emitters, index=sample)
+        bad = _invalid(L)
+        invalid += dr.select(bad, 1, 0)
+        L = dr.select(bad, 0.0, L)
+        if store is not None:
+            for i in range(3):
+                dr.scatter(store.L[i], L[i], store.base + m)
+            for i in range(2):
+                dr.scatter(store.pos[i], pos[i], store.base + m)
+        total += L
+        y = mi.luminance(L)
+        lum += y
+        lum_sq += y * y
+        m += 1
+    # (counted after the loop: a reduction in a symbolic loop's body breaks
+    # the kernel, see docs/engineering-notes.md)
+    counters.add('invalid_samples', invalid)
+    return total, lum, lum_sq
+
+
+def concat(arrays):
+    """One Dr.Jit array (of any type) of ``arrays`` end to end (offsets as
+    kernel inputs: the kernels are the same for any sizes)."""
+    sizes = [dr.width(a) for a in arrays]
+    out = dr.empty(type(arrays[0]), sum(sizes))
+    start = 0
+    for a, n in zip(arrays, sizes):
+        dr.scatter(out, a, dr.arange(mi.UInt32, n) + jit.one(mi.UInt32, start))
+        start += n
+    return out

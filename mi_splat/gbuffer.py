@@ -8,13 +8,17 @@ the data the splatting needs at every visible point (paper, Fig. 3).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from . import jit
 from .brdf import NONE
+from .camera import Camera
 from .soa import SoA
 from .strata import APERTURE, PIXEL
 
@@ -40,6 +44,24 @@ class SampleGrid:
     @property
     def count(self) -> int:
         return self.width * self.height * self.spp
+
+    @property
+    def dev(self) -> SimpleNamespace:
+        """The grid's numbers as kernel inputs (:func:`mi_splat.jit.values`):
+        ``width``, ``height``, ``spp``, ``first`` (UInt32); ``ox``, ``oy``
+        (``origin``), ``cx``, ``cy`` (``crop_offset``), ``sx``, ``sy`` (one
+        over ``crop_size``) as Floats.  Kernels that read these are the same
+        for every film size, crop window and spp.  (Made at each use: see
+        :attr:`mi_splat.splat.Weighting.dev`.)"""
+        u = jit.values(mi.UInt32, width=self.width, height=self.height, spp=self.spp,
+                       first=self.first)
+        f = jit.values(mi.Float, ox=self.origin[0], oy=self.origin[1], cx=self.crop_offset[0],
+                       cy=self.crop_offset[1], sx=1.0 / self.crop_size[0],
+                       sy=1.0 / self.crop_size[1])
+        out = {k: v for k, v in {**vars(u), **vars(f)}.items() if not k.startswith('_')}
+        for k in ('width', 'height', 'spp'):      # (divisors: see jit.divisor)
+            out[k] = dr.maximum(out[k], 1)
+        return SimpleNamespace(**out)
 
     @staticmethod
     def of(film: mi.Film, spp: int) -> 'SampleGrid':
@@ -88,9 +110,10 @@ class SampleGrid:
 
     def pixel_of(self, index):
         """Grid pixel (x, y) of sample ``index``, as unsigned integers."""
-        q = index // self.spp if self.spp > 1 else index
-        y = q // self.width
-        return q - y * self.width, y
+        d = self.dev
+        q = index // d.spp
+        y = q // d.width
+        return q - y * d.width, y
 
 
 class GBuffer(SoA):
@@ -159,14 +182,13 @@ def camera_rays(sensor: mi.Sensor, grid: SampleGrid, strata=None, sampler=None,
     pos_f = pixel + offset
 
     # Sensor sample space spans the crop window (as in Mitsuba's sample_rays)
-    scale = dr.rcp(mi.ScalarVector2f(grid.crop_size))
-    sample2 = (pos_f - mi.ScalarVector2f(grid.crop_offset)) * scale
+    d = grid.dev
+    sample2 = mi.Point2f((pos_f.x - d.cx) * d.sx, (pos_f.y - d.cy) * d.sy)
     aperture = mi.Point2f(0.5)
     if sensor.needs_aperture_sample() and not centered:
         aperture = mi.Point2f(*strata.point(0, 1, APERTURE, 2)) if strata is not None \
             else sampler.next_2d()
-    ray, weight = sensor.sample_ray_differential(
-        time=sensor.shutter_open(), sample1=0.0, sample2=sample2, sample3=aperture)
+    ray, weight = Camera.of(sensor).rays(sample2, aperture)
     pos = pixel if film.rfilter().is_box_filter() else pos_f
     return ray, weight, pos
 
@@ -241,7 +263,7 @@ def pixel_positions(grid: SampleGrid, index=None) -> mi.Point2f:
     if index is None:
         index = dr.arange(mi.UInt32, grid.count)
     x, y = grid.pixel_of(index)
-    return mi.Point2f(mi.Float(x), mi.Float(y)) + mi.ScalarVector2f(grid.origin)
+    return mi.Point2f(mi.Float(x) + grid.dev.ox, mi.Float(y) + grid.dev.oy)
 
 
 ALBEDO_NODES = 8    # Gauss-Legendre nodes in cos(theta) of the diffuse albedo estimate
@@ -310,7 +332,7 @@ def receives_records(si: mi.SurfaceInteraction3f, bsdf, rho) -> mi.Bool:
 
 def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleGrid,
           centered: bool = False, materials=None, strata=None,
-          rays: bool | None = None, lean: bool = False) -> GBuffer:
+          rays: bool | None = None, lean: bool = False, evaluate: bool = True) -> GBuffer:
     """Cast one camera ray per sample of ``grid`` and record what it hits.
 
     Samples are placed as :func:`camera_rays` says (``centered`` for
@@ -343,7 +365,7 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
     footprint = pixel_footprint(ray, dr.select(hit, si.t, 0.0), ng)
 
     box = sensor.film().rfilter().is_box_filter()
-    return GBuffer(p=mi.Point3f(dr.select(hit, si.p, 0.0)), n=mi.Vector3f(n),
+    gb = GBuffer(p=mi.Point3f(dr.select(hit, si.p, 0.0)), n=mi.Vector3f(n),
                    ng=None if lean else mi.Vector3f(ng),
                    ng_oct=octahedral(ng) if lean else None, rho=mi.Color3f(rho),
                    hit=hit, valid=valid, footprint=None if lean else footprint,
@@ -351,4 +373,5 @@ def build(scene: mi.Scene, sensor: mi.Sensor, sampler: mi.Sampler, grid: SampleG
                    o=mi.Point3f(ray.o) if rays else None,
                    d=mi.Vector3f(ray.d) if rays else None,
                    weight=mi.Color3f(weight), mat=mat,
-                   traced=hit & traced, whole=hit & whole).eval()
+                   traced=hit & traced, whole=hit & whole)
+    return gb.eval() if evaluate else gb

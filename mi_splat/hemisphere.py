@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
+from . import jit
 from .direct import hit_rays
 from .transport import cached_incident
 
@@ -51,11 +52,48 @@ class RecordPoints:
     ng: mi.Vector3f
     footprint: mi.Float
     R: mi.Float | None = None
+    # the points as ``make(index[:count])`` of an evaluated ``index`` (samples
+    # of a G-buffer), so that :meth:`take` gathers from evaluated arrays only;
+    # ``index`` may be longer than ``count`` (a width-1 array would be a
+    # scalar in the kernels that read it, and compile kernels of its own)
+    make: object = None
+    index: object = None
+    count: int | None = None
+    pad: int = 0        # trailing points computed only to keep arrays two wide
+
+    def __len__(self) -> int:
+        return self.count if self.count is not None else dr.width(self.p)
 
     def at(self, index) -> 'RecordPoints':
         """The points ``index``."""
+        if self.make is not None:
+            return self.take(index)
         return RecordPoints(*[None if v is None else dr.gather(type(v), v, index) for v in
                               (self.p, self.n, self.ng, self.footprint, self.R)])
+
+    def take(self, index) -> 'RecordPoints':
+        """The points ``index`` inside a kernel: from their sources where
+        they are made from some (a gather from an unevaluated array would
+        first evaluate it in a kernel of its own)."""
+        if self.make is None:
+            return self.at(index)
+        out = self.make(dr.gather(mi.UInt32, self.index, index))
+        out.make, out.index, out.count, out.pad = None, None, None, 0
+        return out
+
+    def own(self) -> 'RecordPoints':
+        """The points, one per lane of a kernel of ``len(self)`` lanes
+        (fields given as one value for all are broadcast)."""
+        K = len(self)
+        if self.make is None and all(v is None or dr.width(v) == K for v in
+                                     (self.p, self.n, self.ng, self.footprint, self.R)):
+            return self
+        return self.take(dr.arange(mi.UInt32, K))
+
+    def __post_init__(self):
+        if self.count is None and self.make is None:
+            self.count = max(dr.width(v) for v in (self.p, self.n, self.ng, self.footprint)
+                             if v is not None)
 
 
 @dataclass(frozen=True)
@@ -68,7 +106,6 @@ class RecordSettings:
     extra_bounces: int = 0  # bounces beyond the first (max_depth - 3)
     radius: str = 'harmonic'  # how irradiance records' R_k comes from their rays
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront
-    refine: float = 0.0     # relative standard error that earns a record a second set of rays
     grazing_bound: float = 0.0  # R_k <= this x the nearest hit below 45 degrees (0: none)
     sector_bound: float = 0.0   # the same per azimuth sector, after the clamps (0: none)
 
@@ -76,11 +113,13 @@ class RecordSettings:
 def chunked(points, settings, kind, compute):
     """Run ``compute(sub_points, chunk_index)`` over chunks of at most
     ``settings.max_lanes`` hemisphere samples and join the results."""
-    K = dr.width(points.p)
+    K = len(points)
     chunk = max(1, settings.max_lanes // settings.strat.count)
+    if K <= chunk or points.pad:
+        return compute(points, 0)
     parts, rays = [], 0
     for c, start in enumerate(range(0, K, chunk)):
-        index = dr.arange(mi.UInt32, min(K, start + chunk) - start) + dr.opaque(mi.UInt32, start)
+        index = dr.arange(mi.UInt32, min(K, start + chunk) - start) + jit.one(mi.UInt32, start)
         rec, r = compute(points.at(index), c)
         parts.append(rec)
         rays += r
@@ -112,43 +151,75 @@ def trace(scene, routing, points, settings, seed, jitter, path_integrator, unifo
     angle (cosine-distributed samples) or, with ``uniform``, equal solid angle
     (``cos(theta) in [1 - (j+1)/M, 1 - j/M]``).  Returns the incident radiance
     ``L``, the hit distance ``r`` (inf for escaped rays), both evaluated, and
-    the number of rays cast."""
+    the shadow rays each hit casts.  The strata's sizes are kernel inputs
+    (``hemisphere_samples`` compiles nothing new)."""
     M, N = settings.strat.M, settings.strat.N
-    S = M * N
-    K = dr.width(points.p)
-    sampler = mi.load_dict({'type': 'independent'})
-    sampler.seed(dr.opaque(mi.UInt32, seed & 0xFFFFFFFF), K * S)
-    lane = dr.arange(mi.UInt32, K * S)
+    K = len(points)
+    nv = jit.values(mi.UInt32, M=M, N=N, S=M * N)
+    Md, Nd, S = dr.maximum(nv.M, 1), dr.maximum(nv.N, 1), dr.maximum(nv.S, 1)
+    lane = dr.arange(mi.UInt32, K * M * N)
     rec = lane // S
     cell = lane - rec * S
-    j = cell // N
-    k = cell - j * N
-    frame = mi.Frame3f(dr.gather(mi.Vector3f, points.n, rec))
-    it = dr.zeros(mi.Interaction3f, K * S)
-    it.p = dr.gather(mi.Point3f, points.p, rec)
-    it.n = dr.gather(mi.Vector3f, points.ng, rec)
+    j = cell // Nd
+    k = cell - j * Nd
+    at = points.take(rec)
+    frame = mi.Frame3f(at.n)
+    it = dr.zeros(mi.Interaction3f, K * M * N)
+    it.p = at.p
+    it.n = at.ng
     u = jitter(lane, cell)
-    sin_t, cos_t, sin_p, cos_p = cell_direction(j, k, u, M, N)
+    Mf, Nf = mi.Float(Md), mi.Float(Nd)
+    sin_t, cos_t, sin_p, cos_p = cell_direction(j, k, u, Mf, Nf)
     if uniform:
-        cos_t = 1.0 - (mi.Float(j) + u.x) / M
+        cos_t = 1.0 - (mi.Float(j) + u.x) / Mf
         sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
     d = frame.to_world(mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t))
 
     # (with a ``lookup``, the cache serves the hits' light beyond one bounce:
-    # multibounce='cache')
+    # multibounce='cache'; beyond one bounce Mitsuba's path integrator reads
+    # Mitsuba's own sampler)
+    if settings.extra_bounces > 0:
+        sampler = mi.load_dict({'type': 'independent'})
+        sampler.seed(jit.one(mi.UInt32, seed & 0xFFFFFFFF), K * M * N)
+    else:
+        sampler = LaneSampler(seed, K * M * N)
     L, r, hit = cached_incident(scene, routing, sampler, it.spawn_ray(d),
                                 settings.extra_bounces, path_integrator, lookup)
     L = mi.Color3f(L)
     dr.eval(L, r)
-    hits = int(dr.count(dr.isfinite(r))[0])   # (r is evaluated; hit is not)
-    return L, r, K * S + hits * (hit_rays(routing) + settings.extra_bounces)
+    return L, r, hit_rays(routing) + settings.extra_bounces
+
+
+class LaneSampler:
+    """The random numbers of Mitsuba's ``independent`` sampler seeded with
+    ``seed`` over ``width`` lanes (the same PCG32 streams, bit for bit),
+    without its state in memory: seeded inside the kernel that draws from it
+    (Mitsuba's ``seed`` fills three arrays, a launch each, and takes its seed
+    as an opaque value, another).  It has what the next-event estimates of
+    record rays draw: ``next_1d`` and ``next_2d``."""
+
+    def __init__(self, seed, width: int):
+        seed = jit.one(mi.UInt32, seed & 0xFFFFFFFF) if isinstance(seed, int) else seed
+        v0, v1 = mi.sample_tea_32(seed, dr.arange(mi.UInt32, width))
+        self.rng = mi.PCG32()
+        self.rng.seed(mi.UInt64(v0), mi.UInt64(v1))
+
+    def next_1d(self, active=True) -> mi.Float:
+        return self.rng.next_float32(mi.Bool(active))
+
+    def next_2d(self, active=True) -> mi.Point2f:
+        a = self.next_1d(active)
+        return mi.Point2f(a, self.next_1d(active))
 
 
 def radius_bounds(points, settings, accuracy):
     """The bounds on R_k at ``points`` that keep the splat radius a R_k
-    within [min_radius, max_radius] pixels."""
-    scale = points.footprint / accuracy
-    return settings.min_radius * scale, settings.max_radius * scale
+    within [min_radius, max_radius] pixels (kernel inputs: a new film size,
+    whose 'auto' radius differs, or accuracy compiles nothing)."""
+    v = jit.values(mi.Float, lo=settings.min_radius, hi=settings.max_radius)
+    scale = points.footprint / (accuracy if not isinstance(accuracy, (int, float))
+                                else jit.one(mi.Float, accuracy))
+    return v.lo * scale, v.hi * scale
 
 
 def clamp_radius(R, points, settings, accuracy):

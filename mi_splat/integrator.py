@@ -10,17 +10,19 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from contextlib import contextmanager
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import develop, gbuffer, settings as params, splat
+from . import develop, gbuffer, jit, settings as params, splat
 from .brdf import GlossyMaterials
 from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings, Stratification
 from .kinds import IrradianceKind, RadianceKind
 from .lights import LightRouting
+from .progress import progress
 from .pipeline import SceneContext, StageTimer, prepare, render_samples
 from .records import RadianceCache, RecordCache
 from .splat import SplatBuffer, SplatTarget, Weighting
@@ -98,7 +100,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                                        'max_depth': -1 if extra < 0 else extra + 1})
         self.record_settings = RecordSettings(
             strat=self.strat, min_radius=s.min_radius, max_radius=s.max_radius,
-            extra_bounces=1 if extra != 0 else 0, radius=s.radius, refine=s.refine_error,
+            extra_bounces=1 if extra != 0 else 0, radius=s.radius,
             grazing_bound=s.grazing_bound, sector_bound=s.sector_bound)
         self.cache = RecordCache()
         self.radiance_cache = RadianceCache()
@@ -128,13 +130,17 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             raise RuntimeError('radiance_cache_splat: develop=False is not supported')
         sensor = _sensor(scene, sensor)
         film = sensor.film()
-        with dr.suspend_grad():
+        with dr.suspend_grad(), self._jit_log() as log:
             alpha = mi.has_flag(film.flags(), mi.FilmFlags.Alpha)
             names = ('rgb',) + self.settings.aov_layers
             _check_memory(sensor, spp, self.settings.band_samples, names, alpha)
             film.prepare(self.aov_names())
-            image = self._render_views(scene, sensor, seed, spp, names, alpha)
-            return _to_film(film, image, 4 if alpha else 3)
+            data = self._render_views(scene, sensor, seed, spp, names, alpha, log=log)
+            timer = StageTimer(True, log)
+            with timer('develop'):
+                image = _to_film(film, data)       # (evaluated: no work is left lazy)
+            self._finish(timer, log)
+            return image
 
     def render_layers(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
                       names=tuple(develop.LAYERS), max_new_records: int | None = None) -> dict:
@@ -153,11 +159,38 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             raise ValueError(f'radiance_cache_splat: unknown layers {sorted(unknown)}')
         sensor = _sensor(scene, sensor)
         names = tuple(names)
+        if 'rgb' not in names:
+            names = ('rgb',) + names
         _check_memory(sensor, spp, self.settings.band_samples, names, False)
-        with dr.suspend_grad():
-            image = self._render_views(scene, sensor, seed, spp, names, False,
-                                       max_new_records)
+        with dr.suspend_grad(), self._jit_log() as log:
+            data = self._render_views(scene, sensor, seed, spp, names, False, max_new_records,
+                                      log)
+            timer = StageTimer(True, log)
+            with timer('develop'):
+                image = np.delete(np.array(data), 3, axis=-1)   # (the film's weight channel)
+            self._finish(timer, log)
         return develop.split_layers(image, names)
+
+    @contextmanager
+    def _jit_log(self):
+        """The kernel log of one render (``stats['jit']``), and its frame
+        (:class:`mi_splat.jit.Frame`)."""
+        with jit.Frame():
+            log = jit.KernelLog().open()
+            try:
+                yield log
+            finally:
+                log.close()
+
+    def _finish(self, timer, log):
+        """Add the development's seconds and the kernel log to the stats."""
+        seconds = dict(self.stats['seconds'])
+        seconds['develop'] = timer.acc['develop']
+        seconds['total'] += timer.acc['develop']
+        seconds['other'] = max(0.0, seconds['total'] - sum(
+            v for k, v in seconds.items() if k not in ('total', 'other')))
+        self.stats['seconds'] = seconds
+        self.stats['jit'] = log.summary()
 
     def render_frame(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
                      max_new_records: int = 100) -> dict:
@@ -172,53 +205,48 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         return self.render_layers(scene, sensor, seed, spp, names=('rgb', 'indirect'),
                                   max_new_records=max_new_records)
 
-    def _render_views(self, scene, sensor, seed, spp, names, alpha, budget=None):
+    def _render_views(self, scene, sensor, seed, spp, names, alpha, budget=None, log=None):
         """:meth:`_render_image` of the sensor, or, for a batch sensor, of
         each of its views (side by side in its film, sharing the caches:
-        placement in each view costs what a single view's does)."""
+        placement in each view costs what a single view's does): the
+        (H, W, C + 1) output (:meth:`mi_splat.develop.Output.tensor`)."""
         views = _views(sensor)
         if len(views) == 1:
-            return self._render_image(scene, sensor, seed, spp, names, alpha, budget)
+            return self._render_image(scene, sensor, seed, spp, names, alpha, budget, log)
         parts, stats = [], []
         for i, view in enumerate(views):
             parts.append(np.array(self._render_image(scene, view, seed + 7919 * i, spp, names,
-                                                     alpha, budget)))
+                                                     alpha, budget, log)))
             stats.append(self.stats)
         self.stats = {**_join_stats(stats), 'views': len(views)}
         return mi.TensorXf(np.concatenate(parts, axis=1))
 
-    def _render_image(self, scene, sensor, seed, spp, names, alpha, budget=None):
+    def _render_image(self, scene, sensor, seed, spp, names, alpha, budget=None, log=None):
         """Algorithm 2 (:func:`mi_splat.pipeline.render_samples`) over the
         film, band by band where it has more than ``band_samples`` samples
         (the bands share the caches: a band's records serve the next), each
-        band developed into the layers ``names`` as soon as it is done; one
-        (H, W, C) image."""
-        bands, stats = [], []
-        plain = tuple(n for n in names if n != 'records')
-        timer = StageTimer(self.settings.stage_timing)
+        band developed into the layers ``names`` as soon as it is done; the
+        (H, W, C + 1) output, evaluated."""
+        stats = []
+        timer = StageTimer(self.settings.stage_timing, log)
         with timer('tables'):
             ctx = self.bind(scene)
         try:
+            output = develop.Output(sensor.film(), names, alpha)
             parts = prepare(sensor, seed, spp, self.settings.band_samples)
             settings, record_settings = self._for_film(sensor.film())
-            for sampler, grid in parts:
+            for sampler, grid in progress(parts, 'bands', enabled=len(parts) > 1):
                 left = None if budget is None else max(0, budget - sum(
                     st['new_records'] + st['new_radiance_records'] for st in stats))
-                gb, grid, layers, st = render_samples(ctx, self._kinds(ctx, record_settings),
-                                                      settings, sensor, sampler, grid, seed,
-                                                      timer, left, plain)
-                bands.append(_develop(sensor.film(), grid, gb, layers, plain, alpha))
-                stats.append(st)
-                del gb, layers            # (a band's samples are freed before the next)
-                timer = StageTimer(self.settings.stage_timing)
+                stats.append(render_samples(ctx, self._kinds(ctx, record_settings), settings,
+                                            sensor, sampler, grid, seed, timer, output, left))
+                timer = StageTimer(self.settings.stage_timing, log)
         finally:
             self.release()
         self.stats = _join_stats(stats)
-        image = bands[0] if len(bands) == 1 else mi.TensorXf(
-            np.concatenate([np.array(b).reshape(b.shape) for b in bands], axis=0))
         if 'records' in names:
-            image = develop.with_records(image, names, alpha, self._record_count_image(sensor))
-        return image
+            output.put_records(self._record_count_image(sensor))
+        return output.tensor()
 
     def _irradiance_weighting(self) -> Weighting:
         s = self.settings
@@ -390,7 +418,6 @@ for _p in params.PARAMETERS:
             property(lambda self, _n=_p.name: getattr(self.settings, _n)))
 del _p
 
-_develop = develop.develop_layers
 _to_film = develop.to_film
 
 

@@ -21,6 +21,7 @@ import mitsuba as mi
 
 from . import irradiance_records, radiance_records, radiance_splat, splat
 from .brdf import NONE, GlossyMaterials
+from .direct import hit_rays
 from .gbuffer import GBuffer
 from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
@@ -57,24 +58,41 @@ class RecordKind:
         """The samples this kind's records must cover."""
         raise NotImplementedError
 
+    # shadow rays a record ray's hit casts (set by compute)
+    hit_rays = 0
+
     def compute(self, scene: mi.Scene, points: RecordPoints, seed: int,
-                settings: RecordSettings | None = None, lookup=None):
+                settings: RecordSettings | None = None, lookup=None, counters=None):
         """``(records, rays)``: one record per entry of ``points``;
         ``lookup`` (records, grid, weighting) lets the cache serve the light
-        of the records' hits beyond one bounce (``multibounce='cache'``)."""
+        of the records' hits beyond one bounce (``multibounce='cache'``).
+        With ``counters`` (:class:`mi_splat.jit.Counters`) the records may
+        be left unevaluated, and ``rays`` counts the hemisphere rays only:
+        the hits are counted in ``counters`` (``<name>_hits``, each casting
+        :attr:`hit_rays` more), and the radii the screen-space bounds
+        clamped (``<name>_clamped_min``, ``<name>_clamped_max``)."""
         raise NotImplementedError
 
-    def splat(self, records, target: SplatTarget, buffer: SplatBuffer) -> dict:
+    def prepare(self, records, target: SplatTarget, counters):
+        """``records`` ready to splat onto ``target`` (evaluated)."""
+        return records
+
+    def apply(self, prepared, target: SplatTarget, buffer: SplatBuffer, counters) -> dict:
+        """Accumulate prepared records into ``buffer``; returns work counters."""
+        raise NotImplementedError
+
+    def splat(self, records, target: SplatTarget, buffer: SplatBuffer, counters) -> dict:
         """Accumulate ``records`` into ``buffer``; returns work counters."""
-        raise NotImplementedError
+        return self.apply(self.prepare(records, target, counters), target, buffer, counters)
 
-    def outgoing(self, buffer: SplatBuffer, gb: GBuffer, grid) -> tuple:
+    def outgoing(self, buffer: SplatBuffer, gb: GBuffer, grid, holes: bool = True) -> tuple:
         """``(radiance, normalised buffer)`` at every sample: the outgoing
-        radiance this kind's records give (hole-filled where uncovered)."""
+        radiance this kind's records give (hole-filled where uncovered,
+        where ``holes`` says there may be such samples)."""
         raise NotImplementedError
 
-    def filled(self, buffer, valid, grid):
-        return buffer.filled(self.weighting.covered(buffer, valid), valid, grid)
+    def filled(self, buffer, valid, grid, holes=True):
+        return buffer.filled(self.weighting.covered(buffer, valid), valid, grid, holes)
 
 
 class IrradianceKind(RecordKind):
@@ -84,20 +102,28 @@ class IrradianceKind(RecordKind):
     def serves(self, gb):
         return gb.valid
 
-    def compute(self, scene, points, seed, settings=None, lookup=None):
+    def compute(self, scene, points, seed, settings=None, lookup=None, counters=None):
+        settings = settings or self.settings
+        self.hit_rays = hit_rays(self.routing) + settings.extra_bounces
         records, rays = irradiance_records.compute_records(
-            scene, points, settings or self.settings, self.accuracy, seed=seed,
-            path_integrator=self.path, routing=self.routing, lookup=lookup)
+            scene, points, settings, self.accuracy, seed=seed,
+            path_integrator=self.path, routing=self.routing, lookup=lookup,
+            counters=counters, tag=self.name)
         if not self.gradients:
             records.grad_r = dr.zeros(mi.Matrix3f, len(records))
             records.grad_t = dr.zeros(mi.Matrix3f, len(records))
         return records, rays
 
-    def splat(self, records, target, buffer):                         # Algorithm 1
-        return {'pairs': splat.splat(records, target, buffer, self.weighting)}
+    def prepare(self, records, target, counters):
+        return splat.prepare(records, target, self.weighting, counters)
 
-    def outgoing(self, buffer, gb, grid):
-        E = self.filled(buffer, gb.valid, grid)
+    def apply(self, boxes, target, buffer, counters):                 # Algorithm 1
+        if boxes is not None:
+            splat.apply(boxes, target, buffer, self.weighting)
+        return {}
+
+    def outgoing(self, buffer, gb, grid, holes=True):
+        E = self.filled(buffer, gb.valid, grid, holes)
         return dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0), E    # Eq. (6)
 
 
@@ -114,20 +140,21 @@ class RadianceKind(RecordKind):
     def serves(self, gb):
         return gb.mat != NONE
 
-    def compute(self, scene, points, seed, settings=None, lookup=None):
+    def compute(self, scene, points, seed, settings=None, lookup=None, counters=None):
         records, rays = radiance_records.compute_radiance_records(
             scene, points, settings or self.settings, self.materials.order, self.accuracy,
-            seed=seed, path_integrator=self.path, routing=self.routing, lookup=lookup)
+            seed=seed, path_integrator=self.path, routing=self.routing, lookup=lookup,
+            counters=counters, tag=self.name)
         if not self.gradients:
             records.grad_s = dr.zeros(mi.Float, dr.width(records.grad_s))
             records.grad_t = dr.zeros(mi.Float, dr.width(records.grad_t))
         return records, rays
 
-    def splat(self, records, target, buffer):                         # Eq. (9)
+    def apply(self, records, target, buffer, counters):               # Eq. (9)
         return radiance_splat.splat_radiance(records, target, buffer, self.weighting,
                                              self.materials)
 
-    def outgoing(self, buffer, gb, grid):
+    def outgoing(self, buffer, gb, grid, holes=True):
         lobe = self.serves(gb)
-        L = dr.select(lobe, self.filled(buffer, lobe, grid), 0.0)
+        L = dr.select(lobe, self.filled(buffer, lobe, grid, holes), 0.0)
         return L, L

@@ -26,18 +26,15 @@ from typing import TypedDict
 import drjit as dr
 import mitsuba as mi
 
-from . import direct, gbuffer, hsh, placement
+from . import direct, gbuffer, hsh, jit, placement
 from .gbuffer import GBuffer, SampleGrid
 from .brdf import NOT_DIFFUSE
 from .gather import clamp_to_neighbours, gather, lookup
 from .hemisphere import RecordPoints, RecordSettings, radius_bounds
 from .lights import LightRouting
-from .splat import SplatBuffer, SplatTarget
+from .splat import TILE, SplatBuffer, SplatTarget
 from .strata import PixelStrata
 from .transport import chain_radiance
-
-
-DIRECT_LANES = 1 << 22   # camera rays of one direct-light wavefront (box filters)
 
 
 class RenderStats(TypedDict):
@@ -67,25 +64,34 @@ class StageTimer:
     """Wall-clock seconds per stage.  Dr.Jit launches kernels asynchronously:
     with ``sync`` the device is synchronised at each stage's end, so that a
     stage's time is its own (a little slower overall); without, only
-    ``'total'`` is meaningful."""
+    ``'total'`` is meaningful.  With a ``log`` (:class:`mi_splat.jit.KernelLog`)
+    each stage's kernels are attributed to it (those between stages to
+    ``'other'``)."""
 
     STAGES = ('tables', 'gbuffer', 'pick', 'records', 'splat', 'radiance_records',
-              'radiance_splat', 'direct', 'traced', 'compose')
+              'radiance_splat', 'direct', 'traced', 'compose', 'develop')
 
-    def __init__(self, sync: bool = True):
-        self.sync = sync
+    def __init__(self, sync: bool = True, log=None):
+        self.sync, self.log = sync, log
         self.t0 = time.perf_counter()
         self.acc = dict.fromkeys(self.STAGES, 0.0)
+        self.depth = 0
 
     @contextmanager
     def __call__(self, name):
         t = time.perf_counter()
+        if self.log is not None and self.depth == 0:
+            self.log.harvest('other')
+        self.depth += 1
         try:
             yield
         finally:
+            self.depth -= 1
             if self.sync:
                 dr.sync_thread()
             self.acc[name] += time.perf_counter() - t
+            if self.log is not None and self.depth == 0:
+                self.log.harvest(name)
 
     def seconds(self):
         dr.sync_thread()
@@ -112,8 +118,10 @@ class KindRun:
     """One kind of record during one render: its splat buffer, the samples it
     serves and the records it may still add; what placement works with."""
 
-    def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, settings):
+    def __init__(self, kind, scene, target: SplatTarget, timer, seed: int, settings,
+                 counters=None):
         self.kind, self.scene, self.target, self.timer = kind, scene, target, timer
+        self.counters = counters if counters is not None else jit.Counters()
         self.seed = int(seed)
         self.cached = len(kind.cache)
         self.buffer = SplatBuffer(target.grid.count)
@@ -140,9 +148,12 @@ class KindRun:
         placement do not read); the served mask and the counters stay."""
         self.buffer = self.target = self.seek = None
 
-    def splat(self, records):
+    def splat(self, records, prepared: bool = False):
+        """Splat ``records`` (``prepared``: by the kind's ``prepare``)."""
         with self.timer(self.kind.stages[1]):
-            for key, value in self.kind.splat(records, self.target, self.buffer).items():
+            work = self.kind.apply(records, self.target, self.buffer, self.counters) \
+                if prepared else self.kind.splat(records, self.target, self.buffer, self.counters)
+            for key, value in work.items():
                 self.work[key] = self.work.get(key, 0) + value
 
     def uncovered(self) -> mi.Bool:
@@ -156,17 +167,17 @@ class KindRun:
             key = (self.seed, self.cached, pass_index) + self.kind.seed_tag
             lookup = self.source.lookup() if self.source is not None else None
             records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF,
-                                              lookup=lookup)
+                                              lookup=lookup, counters=self.counters)
             if self.neighbour_clamp and records is not None and len(records):
+                records.eval()
                 self._clamp(records, points)
-        self.splat(records)
+            # (the records are computed in the kernel of their splat boxes)
+            prepared = self.kind.prepare(records, self.target, self.counters)
+        self.splat(prepared, prepared=True)
+        pad = getattr(records, 'pad', 0)
+        if pad:                 # (the records computed only to keep arrays two wide)
+            records = records.gather(dr.arange(mi.UInt32, len(records) - pad))
         self.made.append(records)
-        # how many records the screen-space bounds on their radii clamped
-        if records is not None and len(records):
-            lo, hi = self._bounds(points)
-            for key, hit in (('clamped_min', records.R <= lo * 1.0001),
-                             ('clamped_max', records.R >= hi * 0.9999)):
-                self.work[key] = self.work.get(key, 0) + int(dr.count(hit)[0])
         return records, rays
 
     def _bounds(self, points):
@@ -187,16 +198,13 @@ class KindRun:
 
 
 def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, grid,
-                   seed: int, timer: StageTimer, budget: int | None = None,
-                   names=None):
+                   seed: int, timer: StageTimer, output, budget: int | None = None):
     """Algorithm 2 over every sample of ``grid`` (the film of ``sensor``, or
     a band of it: :func:`prepare`) with ``kinds`` of record (none: no
-    cached light).  Returns the G-buffer, the sample grid,
-    the per-sample layers ``names`` (of ``rgb``, ``direct``, ``indirect``,
-    ``glossy``, ``irradiance``, ``weight``; default all), and
-    ``direct_rays``: the direct light's own rays where they are developed
-    apart) and the :class:`RenderStats`.  ``budget`` bounds the new records
-    of all kinds together (progressive frames)."""
+    cached light), developed into ``output``'s rows
+    (:class:`mi_splat.develop.Output`, which names the layers to make).
+    Returns the :class:`RenderStats`.  ``budget`` bounds the new records of
+    all kinds together (progressive frames)."""
     scene = ctx.scene
     # glossy lobes the records serve, cached or traced
     glossy = bool(kinds) and bool(ctx.materials.materials)
@@ -208,14 +216,19 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     def points(index):
         """The record points of samples ``index`` of the lean G-buffer."""
         ray, _, _ = gbuffer.camera_rays(sensor, grid, strata(grid, seed, 1, index), index=index)
-        return RecordPoints(*gbuffer.record_points(gb, ray, index))
+        return RecordPoints(*gbuffer.record_points(gb, ray, index), make=points, index=index)
 
+    counters = jit.Counters()
     with timer('gbuffer'):                                            # Step 1
         gb = gbuffer.build(scene, sensor, sampler, grid, materials=materials,
                            strata=strata(grid, seed, 1),
-                           rays=glossy or settings.coverage == 'pixel', lean=lean)
-        target = SplatTarget.of(gb, sensor, grid)
-    runs = [KindRun(k, scene, target, timer, seed, settings) for k in kinds]
+                           rays=glossy or settings.coverage == 'pixel', lean=lean,
+                           evaluate=False)
+        target = SplatTarget.of(gb, sensor, grid, evaluate=False)
+        for k in kinds:
+            counters.add(f'{k.name}_served', 1, k.serves(gb))
+        gb.eval()                   # (one kernel: the G-buffer, its tiles, the served samples)
+    runs = [KindRun(k, scene, target, timer, seed, settings, counters) for k in kinds]
     if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
         for run in runs:
             run.source = runs[0]
@@ -225,28 +238,36 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
                     points if lean else None) if runs else []
     for run, result in zip(runs, placed):
         run.kind.cache.append(result.records, run.kind.accuracy)
+    holes = budget is not None or any(r.uncovered for r in placed)
     with timer('compose'):
-        cached = _cached_light(gb, grid, runs, names)                 # Eq. (1) per kind
-    # The splat buffers and what only records and splats read of the
-    # G-buffer are freed before the direct light's wavefront
+        cached = _cached_light(gb, grid, runs, output.names, holes)   # Eq. (1) per kind
+    # What only records and splats read of the G-buffer is freed before the
+    # direct light's wavefront (the cached light reads the splat buffers,
+    # the reflectances and masks when it is developed)
     for run in runs:
         run.release()
     del target
-    gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole',
+    gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole', 'rho', 'valid', 'mat',
                  *(('footprint', 'ng') if settings.chain_records else ()))
 
     with timer('direct'):
-        Ld, direct_rays, refined = _direct(ctx, settings, sensor, grid, seed)
+        Ld = _direct(ctx, settings, sensor, grid, seed, counters)
     with timer('traced'):
         Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, grid, glossy)
     with timer('compose'):
-        layers = _compose(gb, cached, Ld, Lt, names)                  # combine
-        layers['direct_rays'] = direct_rays
-        invalid = _drop_invalid(layers)
+        # combine, and develop into the output's rows (one kernel with a box filter)
+        layers = _compose(gb, cached, Ld, Lt, output.names)
+        _drop_invalid(layers, counters)
+        output.put_band(grid, gb, layers, Ld)
 
-    stats = _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer, glossy)
-    stats['invalid_samples'] = invalid
-    return gb, grid, layers, stats
+    stats = _stats(ctx, settings, runs, placed, grid, traced_rays, Ld.refined, timer, glossy,
+                   counters.read())
+    if stats['invalid_samples']:
+        mi.Log(mi.LogLevel.Warn,
+               f'radiance_cache_splat: {stats["invalid_samples"]} samples with non-finite or '
+               'negative light (a BSDF, emitter or texture gives NaN or negative values); '
+               'set to zero')
+    return stats
 
 
 # =============================================================================
@@ -280,8 +301,8 @@ def strata(grid, seed, per_sample, index=None):
     samples only (``per_sample`` 1)."""
     lane = dr.arange(mi.UInt32, grid.count * per_sample) if index is None else mi.UInt32(index)
     if grid.first:
-        lane += dr.opaque(mi.UInt32, grid.first * per_sample)
-    return PixelStrata(lane, grid.spp * per_sample, _strata_seed(seed))
+        lane += grid.dev.first * per_sample
+    return PixelStrata(lane, grid.dev.spp * per_sample, direct._seed_of(seed))
 
 
 def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
@@ -294,7 +315,7 @@ def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
     if coverage == 'sample' or grid.spp == 1:
         return mi.Bool(True)
     i = dr.arange(mi.UInt32, grid.count)
-    first = (i // grid.spp) * grid.spp
+    first = (i // grid.dev.spp) * grid.dev.spp
     v0 = dr.gather(mi.Bool, gb.valid, first)
     p0 = dr.gather(mi.Point3f, gb.p, first)
     n0 = dr.gather(mi.Vector3f, gb.n, first)
@@ -322,131 +343,13 @@ def _place(settings, gb, grid, runs, timer, budget=None, points=None):
     return placed
 
 
-def _strata_seed(seed) -> int:
-    return (int(seed) * 0x2545F491 + 0x3C6EF372) & 0xFFFFFFFF
-
-
-def _direct(ctx, settings, sensor, grid, seed):
+def _direct(ctx, settings, sensor, grid, seed, counters) -> direct.ImageDirect:
     """Visible emission and direct light (times the sensor's weight), each
-    emitter by its route, on ``direct_supersampling`` camera rays per
-    sample; sub-pixel positions and light samples stratified across each
-    pixel's samples; then ``direct.REFINE_FACTOR`` times as many rays in the
-    pixels whose rays disagree (``direct_refine``, :func:`direct.noisy_pixels`).
-
-    Returns ``(Ld, rays, refined)``.  With a box filter (or one ray per
-    sample, unrefined) a sample's rays lie in its own pixel, and their mean
-    ``Ld`` joins the sample; ``rays`` is None.  With other filters each ray
-    is developed at its own film position (:mod:`mi_splat.develop`): ``Ld``
-    is zero and ``rays`` is ``(L, positions, weights)``.  ``refined``
-    counts the refined pixels."""
-    D = settings.direct_supersampling
+    emitter by its route (:func:`mi_splat.direct.direct_stage`)."""
     routing = ctx.routing if settings.max_depth != 1 else LightRouting.none()
-    # the bound on a pixel's relative variance (0: no refinement; a single
-    # ray per pixel has no variance to estimate)
-    bound = settings.direct_refine if D * grid.spp > 1 else 0.0
-
-    def rays(g, points=None, index=None):
-        L, pos = direct.image_direct(ctx.scene, sensor, g, routing,
-                                     strata(g, seed, D) if points is None else points,
-                                     D if points is None else 1, settings.emitter_samples,
-                                     settings.bsdf_samples, settings.hide_emitters, index)
-        dr.eval(L)
-        return L, pos
-    if D == 1 and not bound:
-        return rays(grid)[0], None, 0
-    if not sensor.film().rfilter().is_box_filter():
-        return (mi.Color3f(0.0),) + _direct_filtered(rays, grid, seed, D, bound)
-    return _direct_box(rays, grid, seed, D, bound)
-
-
-def _direct_filtered(rays, grid, seed, D, bound):
-    """The direct light's rays each at its own film position, for filters
-    other than the box: ``((L, positions, weights), refined)``.  A refined
-    pixel holds F times the rays, so each of them weighs 1/F: the filter's
-    weighted mean does not lean towards refined pixels."""
-    L, pos = rays(grid)
-    n = D * grid.spp
-    picked, noisy = None, None
-    if bound:
-        lum = mi.luminance(L)
-        noisy = direct.noisy_pixels(dr.block_sum(lum, n), dr.block_sum(lum * lum, n), n, bound)
-        picked = dr.compress(noisy)
-    if picked is None or not dr.width(picked):
-        return (L, pos, None), 0
-    F = direct.REFINE_FACTOR
-    w = dr.select(dr.gather(mi.Bool, noisy, dr.arange(mi.UInt32, dr.width(L)) // n), 1.0 / F, 1.0)
-    parts = [(L, pos, w)] + [(Le, pe, dr.full(mi.Float, 1.0 / F, dr.width(Le)))
-                             for _, Le, pe in _extra_direct(rays, grid, seed, D, picked)]
-    return tuple(_concat([part[i] for part in parts]) for i in range(3)), dr.width(picked)
-
-
-def _direct_box(rays, grid, seed, D, bound):
-    """The direct light under a box filter, where a sample's rays lie in its
-    own pixel and reduce to their mean: ``(Ld, None, refined)``.  The rays
-    are cast in bands of rows of at most DIRECT_LANES rays, so that their
-    wavefront stays bounded (the stratification is indexed over the whole
-    film, as for bands); a refined pixel's samples then take the mean of
-    their F times as many rays."""
-    Ld = dr.zeros(mi.Color3f, grid.count)
-    sq = dr.zeros(mi.Float, grid.count if bound else 1)   # sum of squares (luminance)
-    for g in grid.bands(DIRECT_LANES // D):
-        L = rays(g)[0]
-        index = dr.arange(mi.UInt32, g.count) + dr.opaque(mi.UInt32, g.first - grid.first)
-        dr.scatter(Ld, mi.Color3f([dr.block_sum(c, D) / D for c in L]), index)
-        if bound:
-            lum = mi.luminance(L)
-            dr.scatter(sq, dr.block_sum(lum * lum, D), index)
-        dr.eval(Ld, sq)
-    if not bound:
-        return Ld, None, 0
-    noisy = direct.noisy_pixels(dr.block_sum(mi.luminance(Ld), grid.spp) * D,
-                                dr.block_sum(sq, grid.spp), D * grid.spp, bound)
-    picked = dr.compress(noisy)
-    if not dr.width(picked):
-        return Ld, None, 0
-    E = D * (direct.REFINE_FACTOR - 1)
-    for sample, L, _ in _extra_direct(rays, grid, seed, D, picked):
-        more = mi.Color3f([dr.block_sum(c, E) for c in L])
-        dr.scatter(Ld, (dr.gather(mi.Color3f, Ld, sample) * D + more) / (D + E), sample)
-        dr.eval(Ld)
-    return Ld, None, dr.width(picked)
-
-
-def _extra_direct(rays, grid, seed, D, picked):
-    """The refinement rays of pixels ``picked`` (grid pixels): ``E = D (F -
-    1)`` more per sample, the points of the pixel's sequence after its first
-    ``spp D`` (:meth:`PixelStrata.continued`), cast in chunks of at most
-    DIRECT_LANES rays.  Yields per chunk ``(sample, L, pos)``: the grid
-    sample of each group of E consecutive rays, the rays' light and film
-    positions."""
-    spp, E = grid.spp, D * (direct.REFINE_FACTOR - 1)
-    total = dr.width(picked) * spp
-    chunk = max(1, DIRECT_LANES // E)
-    first_pixel = grid.first // spp
-    for start in range(0, total, chunk):
-        n = min(chunk, total - start)
-        lane = dr.arange(mi.UInt32, n * E)
-        q = lane // E + dr.opaque(mi.UInt32, start)          # (picked pixel, sample)
-        j = lane % E
-        k = q // spp
-        s = q - k * spp
-        pixel = dr.gather(mi.UInt32, picked, k)
-        points = PixelStrata.continued(pixel + dr.opaque(mi.UInt32, first_pixel),
-                                       D * spp + s * E + j, _strata_seed(seed))
-        L, pos = rays(grid, points, pixel * spp + s)
-        qs = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
-        yield dr.gather(mi.UInt32, picked, qs // spp) * spp + qs % spp, L, pos
-
-
-def _concat(arrays):
-    """One Dr.Jit array (of any type) of ``arrays`` end to end."""
-    sizes = [dr.width(a) for a in arrays]
-    out = dr.zeros(type(arrays[0]), sum(sizes))
-    start = 0
-    for a, n in zip(arrays, sizes):
-        dr.scatter(out, a, dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start))
-        start += n
-    return out
+    return direct.direct_stage(ctx.scene, sensor, grid, routing, settings.direct_supersampling,
+                               settings.emitter_samples, settings.bsdf_samples,
+                               settings.hide_emitters, settings.direct_refine, seed, counters)
 
 
 def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
@@ -544,12 +447,13 @@ class _ChainRun:
         return self.kind.cache.RECORDS.concat(parts)
 
 
-def _cached_light(gb, grid, runs, names=None) -> dict:
+def _cached_light(gb, grid, runs, names=None, holes=True) -> dict:
     """Each kind's normalised buffer as outgoing radiance (Eq. 1, Eq. 6 for
     irradiance, Eq. 9 for radiance records): ``diffuse`` and ``glossy``;
     and, where the layers ``names`` (default all) ask for them, the
-    normalised irradiance and the weight sums."""
-    out = {run.kind.name: run.kind.outgoing(run.buffer, gb, grid) for run in runs}
+    normalised irradiance and the weight sums.  ``holes``: whether some
+    served sample may be uncovered (hole-filled)."""
+    out = {run.kind.name: run.kind.outgoing(run.buffer, gb, grid, holes) for run in runs}
     diffuse, E = out.get('irradiance', (mi.Color3f(0.0), mi.Color3f(0.0)))
     cached = {'diffuse': diffuse, 'glossy': out.get('radiance', (mi.Color3f(0.0), None))[0]}
     if names is None or 'irradiance' in names:
@@ -557,57 +461,43 @@ def _cached_light(gb, grid, runs, names=None) -> dict:
     if names is None or 'weight' in names:
         cached['weight'] = mi.Float(runs[0].buffer.w) if runs and \
             runs[0].kind.name == 'irradiance' else dr.zeros(mi.Float, grid.count)
-    dr.eval(*cached.values())
+    if holes:
+        dr.eval(*cached.values())       # (the hole filling reads across the image)
     return cached
 
 
-def _compose(gb, cached, Ld, Lt, names=None) -> dict:
+def _compose(gb, cached, Ld, Lt, names) -> dict:
     """The cached light (:func:`_cached_light`), the traced lobes ``Lt`` and
-    ``Ld``, the visible emission and direct light (already weighted), as the
-    per-sample layers ``names`` (default all), weighted by the sensor's
-    sampling weight.  (Only those that are developed are evaluated: each
-    costs 12 bytes per sample.)"""
+    the direct light where it is per sample (``Ld.sample``: already
+    weighted), as the per-sample layers ``names``, weighted by the sensor's
+    sampling weight (unevaluated: the development evaluates what it reads)."""
     glossy = cached['glossy'] + Lt
     indirect = cached['diffuse'] + glossy
-    layers = {'rgb': Ld + indirect * gb.weight, 'direct': Ld,
+    direct_light = Ld.sample if Ld.sample is not None else mi.Color3f(0.0)
+    layers = {'rgb': direct_light + indirect * gb.weight, 'direct': direct_light,
               'indirect': indirect * gb.weight, 'glossy': glossy * gb.weight,
               **{k: cached[k] for k in ('irradiance', 'weight') if k in cached}}
-    if names is not None:
-        layers = {k: v for k, v in layers.items() if k == 'rgb' or k in names}
-    dr.eval(*layers.values())
-    return layers
+    return {k: v for k, v in layers.items() if k == 'rgb' or k in names}
 
 
-def _drop_invalid(layers) -> int:
+def _drop_invalid(layers, counters):
     """Samples whose light is not finite or negative (a BSDF or texture that
-    gives NaN or negative values): reported once per render with their
-    count, and set to zero so that the image's filter does not spread them."""
+    gives NaN or negative values): counted (``invalid_samples``, reported
+    once per render), and set to zero so that the image's filter does not
+    spread them (unevaluated: in the kernel that develops them)."""
     bad = mi.Bool(False)
     for c in layers['rgb']:
         bad |= ~dr.isfinite(c) | (c < 0)
-    count = int(dr.count(bad)[0])
-    rays = layers['direct_rays']
-    ray_bad = None
-    if rays is not None:
-        ray_bad = mi.Bool(False)
-        for c in rays[0]:
-            ray_bad |= ~dr.isfinite(c) | (c < 0)
-        count += int(dr.count(ray_bad)[0])
-    if count == 0:
-        return 0
-    mi.Log(mi.LogLevel.Warn,
-           f'radiance_cache_splat: {count} samples with non-finite or negative light (a BSDF, '
-           'emitter or texture gives NaN or negative values); set to zero')
+    counters.add('invalid_samples', 1, bad)
     for name in ('rgb', 'direct', 'indirect', 'glossy', 'irradiance'):
         if name in layers:
             layers[name] = dr.select(bad, 0.0, layers[name])
-    if rays is not None:
-        layers['direct_rays'] = (dr.select(ray_bad, 0.0, rays[0]),) + tuple(rays[1:])
-    return count
 
 
 def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
-           glossy) -> RenderStats:
+           glossy, counts: dict) -> RenderStats:
+    """The render's :class:`RenderStats`; ``counts``: the render's device
+    counters (:class:`mi_splat.jit.Counters`), read once."""
     by_name = {run.kind.name: (run, result) for run, result in zip(runs, placed)}
     none = placement.PlacementResult(None, 0, 0, 0)
 
@@ -618,27 +508,30 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     n_r, c_r = count('radiance')
     results = [r for _, r in by_name.values()] or [none]
     uncovered = sum(r.uncovered for r in results)
-    served = sum(int(dr.count(run.valid)[0]) for run in runs)
+    served = sum(counts.get(f'{run.kind.name}_served', 0) for run in runs)
     # per direct-light camera ray: itself and its light rays; the direct
     # rays of a sample, and those a refined pixel's samples add
     per_ray = direct.direct_rays(ctx.routing, 1, settings.emitter_samples,
                                  settings.bsdf_samples) if settings.max_depth != 1 else 1
     D = settings.direct_supersampling
     direct_total = per_ray * (D * grid.count + refined * grid.spp * D * (direct.REFINE_FACTOR - 1))
+    record_rays = sum(r.rays + counts.get(f'{run.kind.name}_hits', 0) * run.kind.hit_rays
+                      for run, r in zip(runs, placed))
     radiance = by_name.get('radiance')
     work_r = radiance[0].work if radiance else {}
-    work_i = by_name['irradiance'][0].work if 'irradiance' in by_name else {}
-    clamped = {run.kind.name: {'min': run.work.get('clamped_min', 0),
-                               'max': run.work.get('clamped_max', 0)} for run in runs}
+    clamped = {run.kind.name: {b: counts.get(f'{run.kind.name}_clamped_{b}', 0)
+                               for b in ('min', 'max')} for run in runs}
     return RenderStats(
         clamped=clamped,
         records=n_i, new_records=n_i - c_i, radiance_records=n_r, new_radiance_records=n_r - c_r,
         passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
         covered=1.0 - uncovered / served if served else 1.0,
-        rays=grid.count + direct_total + sum(r.rays for r in results) + traced_rays,
+        rays=grid.count + direct_total + record_rays + traced_rays,
         direct_refined=refined,
         hemisphere_samples=ctx.record_settings.strat.count,
-        samples=grid.count, lights=ctx.routing.summary(), splat_pairs=work_i.get('pairs', 0),
+        samples=grid.count, lights=ctx.routing.summary(),
+        splat_pairs=counts.get('splat_tiles', 0) * TILE * TILE * grid.spp,
+        invalid_samples=counts.get('invalid_samples', 0),
         harmonics={
             'materials': ctx.materials.summary() if ctx.materials else [],
             'order': radiance[0].kind.cache.order if radiance else 0,

@@ -22,6 +22,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from . import jit
 from .gbuffer import GBuffer, SampleGrid
 from .hemisphere import RecordPoints
 
@@ -30,6 +31,7 @@ MIN_CELL = 0.75         # the last passes' spacing, in units of the smallest spl
 FLOOR_PASSES = 8        # at most so many passes at that spacing, then on to one pixel,
 FLOOR_KEEP = 0.5        # ... or sooner, once a pass there leaves over half its samples
 PRIORITY_MUL = 2654435761  # odd: idx * PRIORITY_MUL mod 2^32 is a permutation
+PRIORITY_INV = pow(PRIORITY_MUL, -1, 1 << 32)     # ... whose inverse finds idx again
 SEQUENTIAL_MAX_SAMPLES = 1 << 18
 
 
@@ -54,14 +56,31 @@ class _Progress:
     new: list = field(default_factory=list)    # record sets made, one per pass
     rays: int = 0
     made: int = 0
-    left: int = 0       # samples left uncovered at the last pick
+    left: int | None = 0   # samples left uncovered at the last pick (None: not read)
     done: bool = False
+
+
+def _made(points, chosen) -> RecordPoints:
+    """``points(chosen)`` for the kernels of one pass.  A pass of one pick
+    computes it twice, the second marked ``pad`` (its record is neither
+    splatted, counted nor kept): a width-1 array is a scalar in the kernels
+    that read it, and a pass of one record would compile kernels of its own."""
+    K = dr.width(chosen)
+    index = chosen
+    if K == 1:
+        index = dr.gather(mi.UInt32, chosen, dr.zeros(mi.UInt32, 2))
+        dr.eval(index)
+    out = points(index)
+    out.make, out.index, out.count, out.pad = points, index, dr.width(index), 2 - K if K < 2 else 0
+    return out
 
 
 def _points(gb, index) -> RecordPoints:
     """The record points of samples ``index`` of ``gb`` (a G-buffer, or any
     points with ``p``, ``n``, ``ng`` and ``footprint``)."""
-    return RecordPoints(gb.p, gb.n, gb.ng, gb.footprint).at(index)
+    out = RecordPoints(gb.p, gb.n, gb.ng, gb.footprint).at(index)
+    out.make, out.index = (lambda i: _points(gb, i)), index
+    return out
 
 
 def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float,
@@ -89,50 +108,66 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
     context manager, times the picking as stage ``'pick'``.  ``points(index)``
     gives the record points of samples ``index`` (default: from ``gb``'s
     fields; a lean G-buffer, :func:`mi_splat.gbuffer.build`, has none of its own).
+
+    A pass reads one number on the host: how many picks it made (their
+    count sizes the records' wavefront; none means that every sample is
+    covered: the candidate of lowest priority is always kept).  The
+    uncovered samples are counted on the device and read only where the
+    floor's rule or the result needs them.
     """
     timer = timer or (lambda name: contextlib.nullcontext())
     points = points or (lambda index: _points(gb, index))
     state = [_Progress() for _ in kinds]
+    picker = _Picker(grid, len(kinds), max_passes)
     passes, cell = 0, float(start_cell)
     spent, floor, floor_passes, floor_left = 0, max(1.0, float(min_cell)), 0, None
     while True:
         work = []
         with timer('pick'):
-            for kind, st in zip(kinds, state):
+            active = []
+            for i, (kind, st) in enumerate(zip(kinds, state)):
                 if st.done:
                     continue
-                # (later passes touch few samples; the count is the width)
-                candidates = dr.compress(kind.uncovered())
-                st.left = dr.width(candidates)
                 allowed = kind.max_new - st.made
                 if budget is not None:
                     allowed = min(allowed, budget - spent)
-                if st.left == 0 or passes >= max_passes or allowed <= 0:
-                    st.done = True
+                if passes >= max_passes or allowed <= 0:
+                    st.done = True          # (its uncovered samples: those of its last pick)
                     continue
-                chosen = pick(candidates, grid, max(1, int(cell)), passes)
+                active.append((i, kind, st, allowed))
+            picked = picker.pick([(i, kind.uncovered()) for i, kind, _, _ in active],
+                                 max(1, int(cell)), passes)
+            for (i, kind, st, allowed), chosen in zip(active, picked):
+                st.left = None              # (counted on the device)
+                if dr.width(chosen) == 0:
+                    st.left, st.done = 0, True
+                    continue
                 if dr.width(chosen) > allowed:
                     chosen = subset(chosen, allowed, passes)
                 spent += dr.width(chosen)
                 work.append((kind, st, chosen))
         if not work:
             break
-        left = sum(st.left for st in state)
-        if floor_left is not None and left > FLOOR_KEEP * floor_left:
-            floor = 1.0         # the last pass at the floor covered too little
+        if floor_left is not None and picker.left(state, passes) > FLOOR_KEEP * floor_left:
+            floor = 1.0             # the last pass at the floor covered too little
         floor_left = None
         for kind, st, chosen in work:
-            records, r = kind.add(points(chosen), passes)
+            records, r = kind.add(_made(points, chosen), passes)
             st.new.append(records)
             st.made += len(records)
             st.rays += r
         passes += 1
         if 1.0 < floor and cell <= floor:   # a pass at the floor
             floor_passes += 1
-            floor_left = left
+            floor_left = picker.left(state, passes - 1)
             if floor_passes >= FLOOR_PASSES:
                 floor = 1.0
         cell = max(floor, cell * SHRINK)
+    if any(st.left is None for st in state):
+        lefts = picker.lefts()
+        for i, st in enumerate(state):
+            if st.left is None:
+                st.left = int(lefts[picker.last[i], i])
     return [PlacementResult(kind.concat(st.new), passes, st.left, st.rays)
             for kind, st in zip(kinds, state)]
 
@@ -140,46 +175,95 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
 def subset(chosen, n: int, pass_index: int):
     """``n`` of the ``chosen`` samples, pseudo-randomly (by a hash priority),
     in sample order.  (Few entries: done on the host.)"""
-    idx = np.array(chosen, dtype=np.uint64)
+    idx = jit.read(chosen).astype(np.uint64)
     prio = (idx * PRIORITY_MUL + pass_index * 0x9E3779B9 + 12345) % (1 << 32)
     keep = np.sort(np.argsort(prio, kind='stable')[:n])
     return mi.UInt32(idx[keep].astype(np.uint32))
 
 
-def pick(candidates, grid: SampleGrid, c: int, pass_index: int):
-    """Samples among ``candidates`` (indices) at least ``c`` pixels apart: the
-    lowest-priority candidate of each ``c`` x ``c`` cell, kept unless a
-    neighbouring cell's pick is closer than ``c`` and has a lower priority."""
-    ncx = (grid.width + c - 1) // c
-    ncy = (grid.height + c - 1) // c
-    x, y = grid.pixel_of(candidates)
-    pos = mi.Point2f(mi.Float(x), mi.Float(y))
-    cx, cy = x // c, y // c
-    cell = cy * ncx + cx
-    salt = dr.opaque(mi.UInt32, (pass_index * 0x9E3779B9) & 0xFFFFFFFF)
-    prio = candidates * PRIORITY_MUL + salt               # unique per sample
-    none = 0xFFFFFFFF
-    cell_prio = dr.full(mi.UInt32, none, ncx * ncy)
-    dr.scatter_reduce(dr.ReduceOp.Min, cell_prio, prio, cell)
-    dr.eval(cell_prio)
-    winner = dr.gather(mi.UInt32, cell_prio, cell) == prio
-    cell_pos = dr.zeros(mi.Point2f, ncx * ncy)
-    dr.scatter(cell_pos, pos, cell, winner)
-    dr.eval(cell_pos)
+class _Picker:
+    """The picks of every pass of one placement over the samples of
+    ``grid``: the lowest-priority uncovered sample of each ``c`` x ``c``
+    cell, kept unless a neighbouring cell's pick is closer than ``c`` and
+    has a lower priority.  Two kernels over the samples per pass, for all
+    kinds at once, and a compaction per kind.
 
-    keep = mi.Bool(winner)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            if dx == 0 and dy == 0:
-                continue
-            ok = winner & (mi.Int32(cx) + dx >= 0) & (mi.Int32(cx) + dx < ncx) \
-                & (mi.Int32(cy) + dy >= 0) & (mi.Int32(cy) + dy < ncy)
-            ncell = mi.UInt32(mi.Int32(cell) + dy * ncx + dx)
-            other = dr.gather(mi.UInt32, cell_prio, ncell, ok)
-            other_pos = dr.gather(mi.Point2f, cell_pos, ncell, ok)
-            close = dr.squared_norm(other_pos - pos) < c * c
-            keep &= ~(ok & (other != none) & (other < prio) & close)
-    return dr.gather(mi.UInt32, candidates, dr.compress(keep))
+    Each kind has a table with one 64-bit entry per pixel (the most cells a
+    pass can have): a pass scatters ``(pass + 1) << 32 | ~priority`` of its
+    uncovered samples into their cells with an atomic maximum, so that an
+    entry holds the lowest priority of the latest pass that touched it, and
+    older entries read as empty: the table is cleared once, not per pass.
+    A winner's sample follows from its priority (``PRIORITY_MUL`` is
+    invertible modulo 2^32), so no cell stores its position.  Uncovered
+    samples are counted per pass and kind on the device (:meth:`left`)."""
+
+    def __init__(self, grid: SampleGrid, kinds: int, max_passes: int):
+        self.grid, self.kinds = grid, kinds
+        cells = grid.width * grid.height
+        self.tables = [mi.UInt64(np.zeros(cells, np.uint64)) for _ in range(kinds)]
+        self.counts = mi.UInt32(np.zeros((max_passes + 1) * max(kinds, 1), np.uint32))
+        self.last = {}          # kind -> the last pass it picked in
+
+    def pick(self, uncovered: list, c: int, pass_index: int) -> list:
+        """``[(kind index, uncovered mask), ...]`` -> the chosen samples of
+        each, in sample order."""
+        if not uncovered:
+            return []
+        grid = self.grid
+        v = jit.values(mi.UInt32, c=c, salt=(pass_index * 0x9E3779B9) & 0xFFFFFFFF,
+                       epoch=pass_index + 1, slot=pass_index * self.kinds)
+        c_u = dr.maximum(v.c, 1)
+        ncx = (grid.dev.width + c_u - 1) // c_u
+        ncy = (grid.dev.height + c_u - 1) // c_u
+        idx = dr.arange(mi.UInt32, grid.count)
+        x, y = grid.pixel_of(idx)
+        cx, cy = x // c_u, y // c_u
+        cell = cy * ncx + cx
+        prio = idx * PRIORITY_MUL + v.salt                       # unique per sample
+        key = (mi.UInt64(v.epoch) << 32) | mi.UInt64(~prio)
+        for i, mask in uncovered:
+            dr.scatter_reduce(dr.ReduceOp.Max, self.tables[i], key, cell, mask,
+                              mode=dr.ReduceMode.Local)
+            dr.scatter_reduce(dr.ReduceOp.Add, self.counts, mi.UInt32(1), v.slot + i, mask,
+                              mode=dr.ReduceMode.Local)
+            self.last[i] = pass_index
+        dr.eval(*[self.tables[i] for i, _ in uncovered])            # (one kernel)
+
+        pos = mi.Point2f(mi.Float(x), mi.Float(y))
+        c2 = mi.Float(c_u * c_u)
+        icx, icy, incx, incy = mi.Int32(cx), mi.Int32(cy), mi.Int32(ncx), mi.Int32(ncy)
+        keeps = []
+        for i, mask in uncovered:
+            table = self.tables[i]
+            keep = mask & (dr.gather(mi.UInt64, table, cell, mask) == key)   # the cell's pick
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    if dx == 0 and dy == 0:
+                        continue
+                    ok = keep & (icx + dx >= 0) & (icx + dx < incx) \
+                        & (icy + dy >= 0) & (icy + dy < incy)
+                    other = dr.gather(mi.UInt64, table, mi.UInt32(mi.Int32(cell) + dy * incx + dx),
+                                      ok)
+                    ok &= mi.UInt32(other >> 32) == v.epoch          # a pick there in this pass
+                    other_prio = ~mi.UInt32(other & 0xFFFFFFFF)
+                    ox, oy = grid.pixel_of((other_prio - v.salt) * PRIORITY_INV)
+                    close = dr.squared_norm(mi.Point2f(mi.Float(ox), mi.Float(oy)) - pos) < c2
+                    keep &= ~(ok & (other_prio < prio) & close)
+            keeps.append(keep)
+        dr.eval(*keeps)                                              # (one kernel)
+        return [jit.compress(keep) for keep in keeps]
+
+    def lefts(self) -> np.ndarray:
+        """The uncovered samples at each pass's pick, (pass, kind): a host read."""
+        return jit.read(self.counts).reshape(-1, max(self.kinds, 1))
+
+    def left(self, state: list, pass_index: int) -> int:
+        """The uncovered samples of every kind at the pick of ``pass_index``
+        (a kind done before it counts those of its last pick)."""
+        lefts = self.lefts()
+        return sum(st.left if st.left is not None else
+                   int(lefts[min(pass_index, self.last[i]), i])
+                   for i, st in enumerate(state))
 
 
 def place_sequential(gb: GBuffer, grid: SampleGrid, kinds: list, points=None) -> list:

@@ -8,26 +8,29 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import hsh
-from .hemisphere import RecordPoints, RecordSettings, chunked, clamp_radius, trace
+from . import hsh, jit
+from .hemisphere import RecordPoints, RecordSettings, chunked, clamp_radius, radius_bounds, trace
 from .lights import LightRouting
 from .records import RadianceRecordSet
 
 
 def compute_radiance_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
                              order: int, accuracy: float, seed: int, path_integrator=None,
-                             routing: LightRouting | None = None, lookup=None):
+                             routing: LightRouting | None = None, lookup=None, counters=None,
+                             tag: str = 'radiance'):
     """Compute one radiance record (HSH order ``order``) per entry of
     ``points``; ``accuracy`` is the radiance accuracy (for the radius clamp).
-    Returns ``(RadianceRecordSet, rays)``."""
+    Returns ``(RadianceRecordSet, rays)``; with ``counters``, the radii the
+    screen-space bounds clamped are counted there (``<tag>_clamped_min``,
+    ``<tag>_clamped_max``)."""
     routing = routing or LightRouting(scene)
     return chunked(points, settings, RadianceRecordSet, lambda sub, c: _radiance_chunk(
         scene, routing, sub, settings, order, accuracy, seed * 7919 + c, path_integrator,
-        lookup))
+        lookup, counters, tag))
 
 
 def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, path_integrator,
-                   lookup=None):
+                   lookup=None, counters=None, tag='radiance'):
     """Radiance records of a chunk (Krivanek et al. 2005).
 
     The M x N cells have equal solid angle (uniform, not cosine-distributed
@@ -54,16 +57,18 @@ def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, pat
     """
     M, N = settings.strat.M, settings.strat.N
     S = M * N
-    K = dr.width(points.p)
+    K = len(points)
     rng = np.random.default_rng(seed & 0x7FFFFFFF)
     u = rng.random((S, 2)).astype(np.float32)           # one jitter pattern per chunk
     ux, uy = mi.Float(u[:, 0]), mi.Float(u[:, 1])
-    L, r, rays = trace(scene, routing, points, settings, seed,
-                       lambda lane, cell: mi.Point2f(dr.gather(mi.Float, ux, cell),
-                                                     dr.gather(mi.Float, uy, cell)),
-                       path_integrator, uniform=True, lookup=lookup)
-    Ln = np.array(L).T.reshape(K, M, N, 3).astype(np.float64)
-    rn = np.array(r).reshape(K, M, N).astype(np.float64)
+    L, r, per_hit = trace(scene, routing, points, settings, seed,
+                          lambda lane, cell: mi.Point2f(dr.gather(mi.Float, ux, cell),
+                                                        dr.gather(mi.Float, uy, cell)),
+                          path_integrator, uniform=True, lookup=lookup)
+    Ln = jit.read(L).T.reshape(K, M, N, 3).astype(np.float64)
+    rn = jit.read(r).reshape(K, M, N).astype(np.float64)
+    rays = K * S + int(np.count_nonzero(np.isfinite(rn))) * per_hit
+    points = points.own()
 
     # Sample directions and cell geometry (float64)
     u64 = u.astype(np.float64).reshape(M, N, 2)
@@ -113,8 +118,12 @@ def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, pat
     # Harmonic-mean distance, clamped in screen space
     inv_r = np.sum(1.0 / rn.reshape(K, S), axis=1)
     R = np.where(inv_r > 0, S / np.where(inv_r > 0, inv_r, 1.0), np.inf)
-    R = np.array(clamp_radius(mi.Float(R.astype(np.float32)), points, settings, accuracy),
-                 np.float64)
+    R_k = mi.Float(R.astype(np.float32))
+    if counters is not None and points.R is None:
+        lo, hi = radius_bounds(points, settings, accuracy)
+        counters.add(f'{tag}_clamped_min', 1, R_k <= lo * 1.0001)
+        counters.add(f'{tag}_clamped_max', 1, R_k >= hi * 0.9999)
+    R = jit.read(clamp_radius(R_k, points, settings, accuracy)).astype(np.float64)
 
     # Gradient limit: |grad lambda_0| R <= lambda_0 per channel
     g0 = np.hypot(grad_s[..., 0], grad_t[..., 0]) * R[:, None]

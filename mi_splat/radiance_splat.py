@@ -31,7 +31,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from . import brdf, hsh
+from . import brdf, hsh, jit
 from .records import RadianceRecordSet
 from .splat import (SplatBuffer, SplatTarget, Weighting, contributes, find_owner,
                     project_boxes, record_weight)
@@ -51,20 +51,22 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
         return work
     K = len(records)
     gb, grid = target.gb, target.grid
-    x0, y0, x1, y1, nonempty = project_boxes(records, target.sensor, grid, weighting.accuracy)
+    x0, y0, x1, y1, nonempty = project_boxes(records, target.sensor, grid,
+                                             weighting.dev.accuracy)
     bw = dr.select(nonempty, x1 - x0 + 1, 0)
-    area = mi.UInt32(bw * dr.select(nonempty, y1 - y0 + 1, 0)) * grid.spp
+    area = mi.UInt32(bw * dr.select(nonempty, y1 - y0 + 1, 0)) * grid.dev.spp
     offsets = dr.prefix_sum(area)
     dr.eval(x0, y0, bw, area, offsets)
-    total = int(offsets[K - 1]) + int(area[K - 1])
+    last = jit.one(mi.UInt32, K - 1)
+    total = jit.read_int(dr.gather(mi.UInt32, offsets, last) + dr.gather(mi.UInt32, area, last))
     work['candidates'] = total
     for start in range(0, total, MAX_CANDIDATES):
         n = min(MAX_CANDIDATES, total - start)
-        rec, sample, w, tilted = _pairs(records, gb, grid, weighting.accuracy, offsets,
+        rec, sample, w, tilted = _pairs(records, gb, grid, weighting.dev.accuracy, offsets,
                                         (x0, y0, bw), start, n)
         dr.eval(rec, sample, w, tilted)
-        flat = dr.compress(~tilted)
-        tilt = dr.compress(tilted)
+        flat = jit.compress(~tilted)
+        tilt = jit.compress(tilted)
         work['flat'] += dr.width(flat)
         work['tilted'] += dr.width(tilt)
         if dr.width(flat) > 0:
@@ -73,7 +75,7 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
             buffer.eval()
         for t0 in range(0, dr.width(tilt), TILT_CHUNK):
             part = dr.gather(mi.UInt32, tilt, dr.arange(mi.UInt32, min(TILT_CHUNK,
-                             dr.width(tilt) - t0)) + dr.opaque(mi.UInt32, t0))
+                             dr.width(tilt) - t0)) + jit.one(mi.UInt32, t0))
             r, s, ww = [dr.gather(type(v), v, part) for v in (rec, sample, w)]
             buffer.add(s, weighting.accumulated(ww), _eval_tilted(records, gb, materials, r, s))
             buffer.eval()
@@ -86,18 +88,18 @@ def _pairs(records, gb, grid, accuracy, offsets, box, start, n):
     over the box offsets), the sample, and the Eq. (2)/(3) test; returns the
     passing pairs' record, sample, weight and whether they are tilted."""
     K = len(records)
-    spp = grid.spp
+    spp = grid.dev.spp
     x0, y0, bw = box
-    q = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, start)
+    q = dr.arange(mi.UInt32, n) + jit.one(mi.UInt32, start)
     rec = find_owner(offsets, K, q)
     local = q - dr.gather(mi.UInt32, offsets, rec)
-    pixel = local // spp if spp > 1 else local
+    pixel = local // spp
     s_in = local - pixel * spp
     width = mi.UInt32(dr.maximum(dr.gather(mi.Int32, bw, rec), 1))   # (>= 1 in padding lanes)
     row = pixel // width
     px = mi.UInt32(dr.gather(mi.Int32, x0, rec)) + (pixel - row * width)
     py = mi.UInt32(dr.gather(mi.Int32, y0, rec)) + row
-    sample = (py * grid.width + px) * spp + s_in
+    sample = (py * grid.dev.width + px) * spp + s_in
     active = dr.gather(mi.UInt32, gb.mat, sample) != brdf.NONE
     p = dr.gather(mi.Point3f, gb.p, sample, active)
     nrm = dr.gather(mi.Vector3f, gb.n, sample, active)
@@ -107,7 +109,7 @@ def _pairs(records, gb, grid, accuracy, offsets, box, start, n):
     w = record_weight(p, nrm, pk, nk, Rk)                          # Eq. (2)
     active &= contributes(w, p, nrm, pk, nk, Rk, accuracy)         # Eq. (3)
     tilted = dr.dot(nrm, nk) < 1.0 - FLAT_EPS
-    keep = dr.compress(active)
+    keep = jit.compress(active)
     return (dr.gather(mi.UInt32, rec, keep), dr.gather(mi.UInt32, sample, keep),
             dr.gather(mi.Float, w, keep), dr.gather(mi.Bool, tilted, keep))
 

@@ -153,12 +153,6 @@ PARAMETERS = (
         "The default "
         "was chosen on the speed-against-accuracy chart of the sun-and-sky Sponza "
         "(``docs/charts/sponza_sun_sky_512.png``).")),
-    Param('refine_error', float, 0.0, lo=0.0, doc=(
-        "Rays per record adapted to the record's noise: an irradiance record whose "
-        "relative standard error, estimated from its own rays (sqrt(Var L / S) / E L, "
-        "luminance), exceeds this gets a second, independent set of "
-        "``hemisphere_samples`` rays (against the blotches of small bright sources "
-        "that few rays see); 0: off.")),
     Param('min_radius', float, 'auto', lo=0.0, lo_open=True, auto=True, doc=(
         "Smallest splat radius a R_k of a record, in pixels at the record's depth in the "
         "view that created it (screen-space clamping of R_k, Tabellion and Lamorlette "

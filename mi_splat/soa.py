@@ -73,9 +73,10 @@ class SoA:
             size = int(np.prod(self.block_shape()))
             block = dr.repeat(index, size) * size + \
                 dr.tile(dr.arange(type(index), size), dr.width(index))
-        return type(self)(**self.meta(), **{name: None for name in self.FIELDS}, **{
-            name: dr.gather(type(v), v, block if name in self.BLOCKS else index, active)
-            for name, v in self.items()})
+        values = dict.fromkeys(self.FIELDS)
+        values.update({name: dr.gather(type(v), v, block if name in self.BLOCKS else index, active)
+                       for name, v in self.items()})
+        return type(self)(**self.meta(), **values)
 
     @classmethod
     def concat(cls, parts):

@@ -2,32 +2,38 @@
 
 Each record k can only contribute inside the sphere ``|p - p_k| <= a R_k``
 (Eq. 4).  The sphere's bounding box on the image is enumerated as 16 x 16
-pixel tiles; every (record, tile) pair expands to 16 lanes of one kernel, one
-per pixel column of the tile.  A lane reads its record once, then walks down
-the column's rows inside the box and the samples of each pixel: it evaluates
-the weight (Eq. 2), tests it (Eq. 3), extrapolates the record with its
-gradients (Eq. 8) and scatter-adds ``w E'`` and ``w`` into the splat buffer.
-The tile indirection keeps the expansion cheap (a lane finds its pair with a
-shift; only the short (record, tile) list needs a binary search), and a lane
-reads its record once per column rather than once per sample
-(docs/design.md has the measurements behind these choices).
+pixel tiles (:func:`prepare`: one kernel for the boxes, one prefix sum);
+each (record, tile) pair is taken by 16 lanes of one kernel, one per pixel
+column of the tile (:func:`apply`).  A lane reads its record once, then
+walks down the column's rows inside the box and the samples of each pixel:
+it evaluates the weight (Eq. 2), tests it (Eq. 3), extrapolates the record
+with its gradients (Eq. 8) and scatter-adds ``w E'`` and ``w`` into the
+splat buffer.  The kernel has a fixed number of lanes, each slot of 16
+lanes taking pairs until their total, which it reads on the device: the
+number of pairs never goes through the host, and no launch depends on it.
+The tile indirection keeps the enumeration cheap (only the short (record,
+tile) list needs a binary search), and a lane reads its record once per
+column rather than once per sample (docs/design.md has the measurements
+behind these choices).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from . import jit
+from .camera import Camera
 from .gbuffer import GBuffer, SampleGrid
 from .records import SECTORS, RecordSet
 
 TILE = 16                 # tile edge in pixels
 W_MAX = 1e4               # weight cap: Eq. (2) is infinite at p = p_k, n = n_k
 BEHIND_TOLERANCE = 0.05   # fraction of a R_k a record may lie in front of p
-MAX_LANES = 1 << 30       # lanes of one splatting kernel launch
 FILL_TILES = (16, 64)     # tile sizes (pixels) of the hole-filling estimate
 # Plain atomics: on the LLVM backend 'Auto' makes per-thread copies of the
 # whole buffer for every splat call (docs/measurements.md, Small images)
@@ -54,15 +60,24 @@ class Weighting:
         Eq. (3) reaches 1/a (a positive sum, with smooth weights)."""
         return 1e-30 if self.smooth else 1.0 / self.accuracy
 
+    @property
+    def dev(self):
+        """``accuracy``, its inverse, ``normal_weight`` and ``coverage`` as
+        kernel inputs (:func:`mi_splat.jit.values`; made at each use: a
+        kernel input kept from an earlier pass would order the kernel's
+        inputs otherwise, and compile a variant of it)."""
+        return jit.values(mi.Float, accuracy=self.accuracy, inv=1.0 / self.accuracy,
+                          kappa=self.normal_weight, coverage=self.coverage)
+
     def accumulated(self, w):
-        return w - 1.0 / self.accuracy if self.smooth else w
+        return w - self.dev.inv if self.smooth else w
 
     def covered(self, buffer: 'SplatBuffer', valid) -> mi.Bool:
-        return valid & (buffer.w >= self.coverage)
+        return valid & (buffer.w >= self.dev.coverage)
 
     def uncovered(self, buffer: 'SplatBuffer', valid) -> mi.Bool:
         """Eq. (10): valid samples that no record reaches yet."""
-        return valid & (buffer.w < self.coverage)
+        return valid & (buffer.w < self.dev.coverage)
 
 
 @dataclass
@@ -76,58 +91,91 @@ class SplatTarget:
     tiles: tuple
 
     @staticmethod
-    def of(gb: GBuffer, sensor: mi.Sensor, grid: SampleGrid) -> 'SplatTarget':
+    def of(gb: GBuffer, sensor: mi.Sensor, grid: SampleGrid,
+           evaluate: bool = True) -> 'SplatTarget':
+        """The target of ``gb``; without ``evaluate`` the tiles' boxes are
+        left to the kernel that next evaluates the G-buffer (they are
+        atomics over its samples: the same kernel, when its fields are not
+        evaluated yet)."""
         ntx = (grid.width + TILE - 1) // TILE
-        nty = (grid.height + TILE - 1) // TILE
+        tiles = ntx * ((grid.height + TILE - 1) // TILE)
         x, y = grid.pixel_of(dr.arange(mi.UInt32, grid.count))
-        tile = (y // TILE) * ntx + x // TILE
-        lo = dr.full(mi.Point3f, dr.inf, ntx * nty)
-        hi = dr.full(mi.Point3f, -dr.inf, ntx * nty)
+        tile = (y // TILE) * ((grid.dev.width + TILE - 1) // TILE) + x // TILE
+        inf = np.full(tiles, np.inf, np.float32)
+        lo = mi.Point3f(*[mi.Float(inf) for _ in range(3)])        # (host copies: no launch)
+        hi = mi.Point3f(*[mi.Float(-inf) for _ in range(3)])
         for a in range(3):
-            dr.scatter_reduce(dr.ReduceOp.Min, lo[a], gb.p[a], tile, gb.valid)
-            dr.scatter_reduce(dr.ReduceOp.Max, hi[a], gb.p[a], tile, gb.valid)
-        dr.eval(lo, hi)
+            dr.scatter_reduce(dr.ReduceOp.Min, lo[a], gb.p[a], tile, gb.valid,
+                              mode=dr.ReduceMode.Local)
+            dr.scatter_reduce(dr.ReduceOp.Max, hi[a], gb.p[a], tile, gb.valid,
+                              mode=dr.ReduceMode.Local)
+        if evaluate:
+            dr.eval(lo, hi)
         return SplatTarget(gb, sensor, grid, (lo, hi))
 
 
 class SplatBuffer:
     """Per-sample sums of ``w E'`` (RGB) and of the accumulated weights
     ``w`` (paper, Section 4.1); how weights accumulate is the kind's
-    :class:`Weighting`."""
+    :class:`Weighting`.  One array of four floats per sample (one fill, and
+    the four atomics of a contribution are neighbours); ``E`` and ``w``
+    read it."""
 
     def __init__(self, count: int):
-        self.E = [dr.zeros(mi.Float, count) for _ in range(3)]
-        self.w = dr.zeros(mi.Float, count)
+        if 4 * count >= 1 << 32:
+            raise ValueError(f'radiance_cache_splat: {count} samples in one band are more than '
+                             'a splat buffer indexes; use fewer samples per pixel')
+        self.count = count
+        # (evaluated now: a buffer of literal zeros would make the first
+        # pass's kernels read a constant, variants of their own)
+        self.data = dr.zeros(mi.Float, 4 * count)
+        dr.make_opaque(self.data)
+
+    def _channel(self, c) -> mi.Float:
+        return dr.gather(mi.Float, self.data, dr.arange(mi.UInt32, self.count) * 4 + c)
+
+    @property
+    def E(self) -> list:
+        return [self._channel(c) for c in range(3)]
+
+    @property
+    def w(self) -> mi.Float:
+        return self._channel(3)
 
     def add(self, sample, w, value, active=True):
         """Scatter-add one contribution per lane: ``w value`` and ``w`` (an
         accumulated weight, :meth:`Weighting.accumulated`) at ``sample``."""
+        base = sample * 4
         for c in range(3):
-            dr.scatter_reduce(dr.ReduceOp.Add, self.E[c], w * value[c], sample, active,
+            dr.scatter_reduce(dr.ReduceOp.Add, self.data, w * value[c], base + c, active,
                               mode=SCATTER)
-        dr.scatter_reduce(dr.ReduceOp.Add, self.w, w, sample, active, mode=SCATTER)
+        dr.scatter_reduce(dr.ReduceOp.Add, self.data, w, base + 3, active, mode=SCATTER)
 
     def eval(self):
-        dr.eval(*self.E, self.w)
+        dr.eval(self.data)
         return self
 
     def normalized(self) -> mi.Color3f:
         """Eq. (1): weighted sum divided by the sum of weights (zero where no
         record contributes)."""
-        inv = dr.select(self.w > 0, dr.rcp(self.w), 0.0)
-        return mi.Color3f(self.E[0] * inv, self.E[1] * inv, self.E[2] * inv)
+        w = self.w
+        inv = dr.select(w > 0, dr.rcp(w), 0.0)
+        E = self.E
+        return mi.Color3f(E[0] * inv, E[1] * inv, E[2] * inv)
 
-    def filled(self, covered, valid, grid: SampleGrid) -> mi.Color3f:
+    def filled(self, covered, valid, grid: SampleGrid, holes: bool = True) -> mi.Color3f:
         """Eq. (1) where records cover a sample (``covered``); elsewhere
         among the ``valid`` samples (a progressive
         frame whose record budget ran out, or a bound on records or passes)
         a hole-filling estimate: the mean of the covered samples in the
         sample's 16 x 16 pixel tile, else in its 64 x 64 tile, else in the
-        whole image (zero only when no sample is covered at all)."""
+        whole image (zero only when no sample is covered at all).  Without
+        ``holes`` (the caller knows every valid sample is covered) it is
+        Eq. (1) alone."""
         value = self.normalized()
-        hole = valid & ~covered
-        if int(dr.count(hole)[0]) == 0:
+        if not holes:
             return value
+        hole = valid & ~covered
         x, y = grid.pixel_of(dr.arange(mi.UInt32, grid.count))
         result, need = mi.Color3f(value), mi.Bool(hole)
         for size in FILL_TILES + (None,):
@@ -135,12 +183,14 @@ class SplatBuffer:
                 cell, cells = mi.UInt32(0) * x, 1
             else:
                 ntx = (grid.width + size - 1) // size
-                cell = (y // size) * ntx + x // size
+                cell = (y // size) * ((grid.dev.width + size - 1) // size) + x // size
                 cells = ntx * ((grid.height + size - 1) // size)
             sums = dr.zeros(mi.Color3f, cells)
             count = dr.zeros(mi.Float, cells)
-            dr.scatter_reduce(dr.ReduceOp.Add, sums, value, cell, covered)
-            dr.scatter_reduce(dr.ReduceOp.Add, count, 1.0, cell, covered)
+            dr.scatter_reduce(dr.ReduceOp.Add, sums, value, cell, covered,
+                              mode=dr.ReduceMode.Local)
+            dr.scatter_reduce(dr.ReduceOp.Add, count, 1.0, cell, covered,
+                              mode=dr.ReduceMode.Local)
             n = dr.gather(mi.Float, count, cell)
             ok = need & (n > 0)
             result = dr.select(ok, dr.gather(mi.Color3f, sums, cell) / dr.maximum(n, 1.0), result)
@@ -152,24 +202,18 @@ class SplatBuffer:
 #                      Bounding boxes of the spheres I_k
 # ----------------------------------------------------------------------------
 
+def _near_clip(sensor) -> float:
+    return float(sensor.near_clip()) if hasattr(sensor, 'near_clip') else 0.0
+
+
 def project(sensor: mi.Sensor, p: mi.Point3f):
     """Film position of points ``p`` in pixels relative to the crop window, by
-    the sensor's own projection (``Sensor.sample_direction``), and whether
-    each lies in front of the near plane (the projection mirrors points
-    behind the camera instead of rejecting them)."""
-    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
-    local = sensor.world_transform().inverse() @ p
-    in_front = local.z > near
-    if sensor.class_name() == 'OrthographicCamera':
-        # (no sample_direction: the projection is affine in camera space)
-        return _parallel_projection(sensor)(local), in_front
-    it = dr.zeros(mi.Interaction3f, dr.width(p))
-    it.p = p
-    ds, _ = sensor.sample_direction(it, mi.Point2f(0.5))
-    return ds.uv, in_front
+    the sensor's own projection, and whether each lies in front of the near
+    plane (:meth:`mi_splat.camera.Camera.project`)."""
+    return Camera.of(sensor).project(p)
 
 
-def _circle_of_confusion(sensor: mi.Sensor, depth: list, plane: float):
+def _circle_of_confusion(sensor: mi.Sensor, depth: list, plane):
     """For a thin lens, the radius in pixels of the largest circle of
     confusion over the camera-space ``depth`` values (clamped in front of
     the ``plane``): a point at depth z is imaged as a disc of radius
@@ -185,35 +229,15 @@ def _circle_of_confusion(sensor: mi.Sensor, depth: list, plane: float):
     fov = float(params['x_fov'][0])
     width = float(sensor.film().size()[0])
     per_pixel = 2.0 * F * np.tan(np.radians(fov) / 2.0) / width
+    v = jit.values(mi.Float, A=A / per_pixel, F=F)
     radius = mi.Float(0.0)
     for z in depth:
         z = dr.maximum(z, plane)
-        radius = dr.maximum(radius, A * dr.abs(z - F) / z / per_pixel)
+        radius = dr.maximum(radius, v.A * dr.abs(z - v.F) / z)
     return mi.Vector2f(radius + 1.0, radius + 1.0)
 
 
-def _parallel_projection(sensor: mi.Sensor):
-    """The film position (pixels, relative to the crop window) of a
-    camera-space point for a parallel projection, from the origins of three
-    of the sensor's own rays (sample positions (0, 0), (1, 0), (0, 1))."""
-    to_camera = sensor.world_transform().inverse()
-    origins = []
-    for u in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)):
-        ray, _ = sensor.sample_ray(0.0, 0.0, mi.ScalarPoint2f(*u), mi.ScalarPoint2f(0.5))
-        o = to_camera @ ray.o
-        origins.append(np.array([o[0], o[1]], np.float64).ravel())
-    M = np.linalg.inv(np.stack([origins[1] - origins[0], origins[2] - origins[0]], 1))
-    size = [float(v) for v in sensor.film().crop_size()]
-    o0 = origins[0]
-
-    def uv(local):
-        dx, dy = local.x - float(o0[0]), local.y - float(o0[1])
-        return mi.Point2f((float(M[0, 0]) * dx + float(M[0, 1]) * dy) * size[0],
-                          (float(M[1, 0]) * dx + float(M[1, 1]) * dy) * size[1])
-    return uv
-
-
-def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accuracy: float):
+def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accuracy):
     """Inclusive pixel box (x0, y0, x1, y1) on ``grid`` of each record's sphere
     of influence, and whether it is non-empty.
 
@@ -225,16 +249,20 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
     records behind it).  A thin lens images a point as a disc (its circle
     of confusion) around the pinhole projection: the box is widened by the
     largest disc over the cube's depths.  Other sensors with an aperture get
-    the whole grid.
+    the whole grid.  (Every number is a kernel input: a new film, crop or
+    accuracy compiles nothing.)
     """
+    if isinstance(accuracy, (int, float)):
+        accuracy = jit.one(mi.Float, accuracy)
     r = accuracy * records.R
-    gw, gh = grid.width, grid.height
-    shift = mi.ScalarVector2f(grid.crop_offset) - mi.ScalarVector2f(grid.origin)
+    d = grid.dev
+    gw, gh = mi.Int32(d.width), mi.Int32(d.height)
+    gwf, ghf = mi.Float(d.width), mi.Float(d.height)
+    shift = mi.Vector2f(d.cx - d.ox, d.cy - d.oy)
     lo = mi.Vector2f(dr.inf)
     hi = mi.Vector2f(-dr.inf)
     to_camera = sensor.world_transform().inverse()
-    near = sensor.near_clip() if hasattr(sensor, 'near_clip') else 0.0
-    plane = max(near, 1e-6) * 1.001          # just in front of the near plane
+    plane = jit.one(mi.Float, max(_near_clip(sensor), 1e-6) * 1.001)   # just in front of it
     corners = [records.p + r * mi.ScalarVector3f([1.0 if c & (1 << a) else -1.0
                                                   for a in range(3)]) for c in range(8)]
     depth = [(to_camera @ c).z for c in corners]
@@ -253,23 +281,23 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
         include(corners[c], front)
     for c in range(8):                       # the 12 edges: corners one bit apart
         for a in range(3):
-            d = c | (1 << a)
-            if d == c:
+            e = c | (1 << a)
+            if e == c:
                 continue
-            crosses = (depth[c] > plane) != (depth[d] > plane)
-            t = (plane - depth[c]) / dr.select(crosses, depth[d] - depth[c], 1.0)
-            include(dr.lerp(corners[c], corners[d], t), crosses)
+            crosses = (depth[c] > plane) != (depth[e] > plane)
+            t = (plane - depth[c]) / dr.select(crosses, depth[e] - depth[c], 1.0)
+            include(dr.lerp(corners[c], corners[e], t), crosses)
     blur = _circle_of_confusion(sensor, depth, plane)
     if blur is not None:                     # a thin lens: the pinhole box, widened
         lo, hi = lo - blur, hi + blur
     whole = mi.Bool(sensor.needs_aperture_sample() and blur is None)
     x0 = dr.select(whole, 0, dr.clip(mi.Int32(dr.floor(dr.maximum(lo.x, -2.0))) - 1, 0, gw - 1))
     y0 = dr.select(whole, 0, dr.clip(mi.Int32(dr.floor(dr.maximum(lo.y, -2.0))) - 1, 0, gh - 1))
-    x1 = dr.select(whole, gw - 1, dr.clip(mi.Int32(dr.floor(dr.minimum(hi.x, gw + 2.0))) + 1,
+    x1 = dr.select(whole, gw - 1, dr.clip(mi.Int32(dr.floor(dr.minimum(hi.x, gwf + 2.0))) + 1,
                                           -1, gw - 1))
-    y1 = dr.select(whole, gh - 1, dr.clip(mi.Int32(dr.floor(dr.minimum(hi.y, gh + 2.0))) + 1,
+    y1 = dr.select(whole, gh - 1, dr.clip(mi.Int32(dr.floor(dr.minimum(hi.y, ghf + 2.0))) + 1,
                                           -1, gh - 1))
-    inside = whole | ((hi.x >= -1) & (hi.y >= -1) & (lo.x <= gw + 1) & (lo.y <= gh + 1))
+    inside = whole | ((hi.x >= -1) & (hi.y >= -1) & (lo.x <= gwf + 1) & (lo.y <= ghf + 1))
     visible = any_front | whole
     nonempty = inside & visible & (x1 >= x0) & (y1 >= y0) & dr.isfinite(r)
     return x0, y0, x1, y1, nonempty
@@ -332,78 +360,104 @@ def sector_test(near, nk):
     return within
 
 
-def splat(records: RecordSet | None, target: SplatTarget, buffer: SplatBuffer,
-          weighting: Weighting) -> int:
-    """Accumulate ``records`` into ``buffer`` (in place); return the number of
-    (record, sample) pairs in the records' tiles (the work enumerated)."""
+@dataclass
+class Boxes:
+    """Records ready to splat (:func:`prepare`): each record's pixel box
+    (x0, y0, x1, y1), its first tile (tx0, ty0), its tiles across (ntx) and
+    in all (count), and ``offsets``, the exclusive prefix sum of the counts
+    (which record a (record, tile) pair belongs to)."""
+    records: RecordSet
+    x0: mi.Int32
+    y0: mi.Int32
+    x1: mi.Int32
+    y1: mi.Int32
+    tx0: mi.Int32
+    ty0: mi.Int32
+    ntx: mi.Int32
+    count: mi.UInt32
+    offsets: mi.UInt32
+
+
+def prepare(records: RecordSet, target: SplatTarget, weighting: Weighting,
+            counters=None) -> Boxes | None:
+    """Each record's box of tiles (:func:`project_boxes`), evaluated in one
+    kernel with the records themselves where they are not yet (a new pass's
+    records: their computation and their boxes are one kernel), then the
+    offsets of their (record, tile) pairs (a prefix sum).  With ``counters``
+    the tiles are counted (``splat_tiles``)."""
     if records is None or len(records) == 0:
-        return 0
+        return None
+    grid = target.grid
+    x0, y0, x1, y1, nonempty = project_boxes(records, target.sensor, grid,
+                                             weighting.dev.accuracy)
+    # (records computed only to keep arrays two wide get no tiles; the test
+    # is in every kernel, so that it is the same kernel for any records)
     K = len(records)
-    gb, sensor, grid = target.gb, target.sensor, target.grid
-    accuracy = weighting.accuracy
-    x0, y0, x1, y1, nonempty = project_boxes(records, sensor, grid, accuracy)
+    nonempty &= dr.arange(mi.UInt32, K) < jit.one(mi.UInt32, K - getattr(records, 'pad', 0))
     tx0, ty0 = x0 // TILE, y0 // TILE
     ntx = dr.select(nonempty, x1 // TILE - tx0 + 1, 0)
     nty = dr.select(nonempty, y1 // TILE - ty0 + 1, 0)
     count = mi.UInt32(ntx * nty)
-    offsets = dr.prefix_sum(count)  # exclusive
-    dr.eval(x0, y0, x1, y1, tx0, ty0, ntx, offsets, count)
-    total = int(offsets[K - 1]) + int(count[K - 1])
-    if total == 0:
-        return 0
+    if counters is not None:
+        counters.add('splat_tiles', count)
+    dr.eval(*[v for _, v in records.items()], x0, y0, x1, y1, tx0, ty0, ntx, count)
+    return Boxes(records, x0, y0, x1, y1, tx0, ty0, ntx, count, dr.prefix_sum(count))
 
-    # (record, tile) pairs: owner record by binary search over the offsets
-    q = dr.arange(mi.UInt32, total)
-    rec = find_owner(offsets, K, q)
-    t = q - dr.gather(mi.UInt32, offsets, rec)
-    n_x = mi.UInt32(dr.maximum(dr.gather(mi.Int32, ntx, rec), 1))
-    t_y = t // n_x
-    tile_x = dr.gather(mi.Int32, tx0, rec) + mi.Int32(t - t_y * n_x)
-    tile_y = dr.gather(mi.Int32, ty0, rec) + mi.Int32(t_y)
-    # Tile culling: keep the pairs whose sphere reaches the bounding box of
-    # the tile's visible points (depth complexity: most of a record's box
-    # shows surfaces far in front of or behind its sphere)
-    keep = _sphere_meets_tile(records, rec, tile_x, tile_y, target.tiles,
-                              (grid.width + TILE - 1) // TILE, accuracy)
-    kept = dr.compress(keep)
-    rec, tile_x, tile_y = [dr.gather(type(v), v, kept) for v in (rec, tile_x, tile_y)]
-    dr.eval(rec, tile_x, tile_y)
-    total = dr.width(kept)
-    if total == 0:
-        return 0
 
-    per_pair = TILE * TILE * grid.spp
-    pairs_per_launch = max(1, MAX_LANES // TILE)
-    for start in range(0, total, pairs_per_launch):
-        n_pairs = min(pairs_per_launch, total - start)
-        _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y,
-                     (x0, y0, x1, y1), start, n_pairs)
+def splat(records: RecordSet | None, target: SplatTarget, buffer: SplatBuffer,
+          weighting: Weighting, counters=None) -> int:
+    """Accumulate ``records`` into ``buffer`` (in place).  Without
+    ``counters``, returns the number of (record, sample) pairs in the
+    records' tiles (the work enumerated: a host read); with, their tiles
+    are counted there (``splat_tiles``) and 0 is returned."""
+    own = counters is None
+    counters = jit.Counters() if own else counters
+    boxes = prepare(records, target, weighting, counters)
+    if boxes is None:
+        return 0
+    apply(boxes, target, buffer, weighting)
+    return counters.read()['splat_tiles'] * TILE * TILE * target.grid.spp if own else 0
+
+
+def apply(boxes: Boxes, target: SplatTarget, buffer: SplatBuffer, weighting: Weighting):
+    """Algorithm 1 over the (record, tile) pairs of ``boxes``: one kernel of
+    a fixed number of lanes, TILE per pair slot, each slot taking pairs
+    ``slot, slot + slots, ...`` until the total (read on the device: no host
+    read, no kernel that depends on the number of pairs)."""
+    grid = target.grid
+    K = len(boxes.records)
+    tiles = ((grid.width + TILE - 1) // TILE) * ((grid.height + TILE - 1) // TILE)
+    slots = int(min(MAX_SLOTS, max(MIN_SLOTS, 2 * tiles)))
+    _splat_lanes(boxes, target, weighting, buffer, K, slots)
     buffer.eval()
-    return total * per_pair
 
 
-def _sphere_meets_tile(records, rec, tile_x, tile_y, bounds, ntx, accuracy):
-    """Whether record ``rec``'s sphere of influence (radius a R) reaches the
-    bounding box of tile (tile_x, tile_y)."""
+# Pair slots of one splat launch (TILE lanes each): enough lanes to fill
+# every thread, few enough that idle slots cost nothing
+MIN_SLOTS = 4096
+MAX_SLOTS = 1 << 16
+
+
+def _sphere_meets_tile(pk, r, tile_x, tile_y, bounds, ntx, active):
+    """Whether a record's sphere of influence (centre ``pk``, radius ``r``)
+    reaches the bounding box of tile (tile_x, tile_y)."""
     lo, hi = bounds
     tile = mi.UInt32(tile_y) * ntx + mi.UInt32(tile_x)
-    t_lo = dr.gather(mi.Point3f, lo, tile)
-    t_hi = dr.gather(mi.Point3f, hi, tile)
-    pk = dr.gather(mi.Point3f, records.p, rec)
-    r = accuracy * dr.gather(mi.Float, records.R, rec)
+    t_lo = dr.gather(mi.Point3f, lo, tile, active)
+    t_hi = dr.gather(mi.Point3f, hi, tile, active)
     nearest = dr.clip(pk, t_lo, t_hi)
     return (t_lo.x <= t_hi.x) & (dr.squared_norm(nearest - pk) <= dr.square(r))
 
 
 @dr.syntax
-def find_owner(offsets, count: int, q):
+def find_owner(offsets, count, q):
     """The last index i < ``count`` with ``offsets[i] <= q`` (offsets
     non-decreasing from 0): which record an expanded lane belongs to.  A
-    symbolic loop with the bound as an opaque value, so a growing cache
-    (``count``) reuses the compiled kernel (``dr.binary_search`` unrolls
-    log2(count) steps with literal bounds)."""
+    symbolic loop with the bound as a kernel input (``count``: an int or a
+    UInt32), so a growing cache reuses the compiled kernel
+    (``dr.binary_search`` unrolls log2(count) steps with literal bounds)."""
     lo = mi.UInt32(0)
-    hi = dr.opaque(mi.UInt32, count) + 0 * q
+    hi = (jit.one(mi.UInt32, count) if isinstance(count, int) else mi.UInt32(count)) + 0 * q
     while hi - lo > 1:
         mid = (lo + hi) >> 1
         ok = dr.gather(mi.UInt32, offsets, mid) <= q
@@ -413,47 +467,73 @@ def find_owner(offsets, count: int, q):
 
 
 @dr.syntax
-def _splat_lanes(records, gb, grid, weighting, buffer, rec, tile_x, tile_y, box,
-                 start, n_pairs):
-    """One lane per (record, tile, pixel column): the record is read once, then
-    the lane walks down the column's rows inside the box, and the samples of
-    each pixel, accumulating every sample that passes Eq. (3)."""
-    # (plain values in the symbolic loop: Dr.Jit would treat the dataclass
-    # as loop state)
-    spp, accuracy, accumulate = grid.spp, weighting.accuracy, weighting.accumulated
-    kappa = weighting.normal_weight
-    lane = dr.arange(mi.UInt32, n_pairs * TILE)
-    pair_local = lane // TILE
-    pair = pair_local + dr.opaque(mi.UInt32, start)
-    k = dr.gather(mi.UInt32, rec, pair)
-    px = dr.gather(mi.Int32, tile_x, pair) * TILE + mi.Int32(lane - pair_local * TILE)
-    y_tile = dr.gather(mi.Int32, tile_y, pair) * TILE
-    x0, y0, x1, y1 = [dr.gather(mi.Int32, b, k) for b in box]
-    column = (px >= x0) & (px <= x1)
-    row0 = dr.maximum(y0, y_tile)
-    rows = dr.select(column, dr.minimum(y1, y_tile + (TILE - 1)) - row0 + 1, 0)
+def _splat_lanes(boxes, target, weighting, buffer, K_host, slots_host):
+    """One lane per (pair slot, pixel column of a tile): for each of its
+    slot's pairs the record is read once, then the lane walks down the
+    column's rows inside the record's box, and the samples of each pixel,
+    accumulating every sample that passes Eq. (3)."""
+    # (plain values in the symbolic loop: Dr.Jit would treat a dataclass as
+    # loop state)
+    records, gb, grid = boxes.records, target.gb, target.grid
+    offsets, counts, ntx_r = boxes.offsets, boxes.count, boxes.ntx
+    tx0, ty0, bx0, by0, bx1, by1 = boxes.tx0, boxes.ty0, boxes.x0, boxes.y0, boxes.x1, boxes.y1
+    bounds, near = target.tiles, records.near
+    v = jit.values(mi.UInt32, K=K_host, slots=slots_host)
+    d, wd = grid.dev, weighting.dev
+    accuracy, kappa, inv_a = wd.accuracy, wd.kappa, wd.inv
+    less = inv_a if weighting.smooth else mi.Float(0.0)     # w - 1/a: smooth weights
+    spp, width = d.spp, d.width
+    ntx_img = (d.width + TILE - 1) // TILE
+    lane = dr.arange(mi.UInt32, slots_host * TILE)
+    slot = lane >> 4                         # (TILE = 16)
+    col = mi.Int32(lane & (TILE - 1))
+    last = dr.maximum(v.K, 1) - 1
+    total = dr.gather(mi.UInt32, offsets, last) + dr.gather(mi.UInt32, counts, last)
+    q = mi.UInt32(slot)
+    while q < total:
+        k = find_owner(offsets, v.K, q)
+        t = q - dr.gather(mi.UInt32, offsets, k)
+        n_x = mi.UInt32(dr.maximum(dr.gather(mi.Int32, ntx_r, k), 1))
+        t_y = t // n_x
+        tile_x = dr.gather(mi.Int32, tx0, k) + mi.Int32(t - t_y * n_x)
+        tile_y = dr.gather(mi.Int32, ty0, k) + mi.Int32(t_y)
+        pk = dr.gather(mi.Point3f, records.p, k)
+        Rk = dr.gather(mi.Float, records.R, k)
+        # Tile culling: the pair counts if the sphere reaches the bounding
+        # box of the tile's visible points (depth complexity: most of a
+        # record's box shows surfaces far in front of or behind its sphere)
+        meets = _sphere_meets_tile(pk, accuracy * Rk, tile_x, tile_y, bounds, ntx_img, True)
+        px = tile_x * TILE + col
+        x0, y0, x1, y1 = [dr.gather(mi.Int32, b, k) for b in (bx0, by0, bx1, by1)]
+        column = meets & (px >= x0) & (px <= x1)
+        y_tile = tile_y * TILE
+        row0 = dr.maximum(y0, y_tile)
+        rows = dr.select(column, dr.minimum(y1, y_tile + (TILE - 1)) - row0 + 1, 0)
 
-    pk = dr.gather(mi.Point3f, records.p, k, column)
-    nk = dr.gather(mi.Vector3f, records.n, k, column)
-    Rk = dr.gather(mi.Float, records.R, k, column)
-    Ek = dr.gather(mi.Color3f, records.E, k, column)
-    grad_r = dr.gather(mi.Matrix3f, records.grad_r, k, column)
-    grad_t = dr.gather(mi.Matrix3f, records.grad_t, k, column)
-    within_sector = sector_test(records.near, nk)   # (the record's axes, once per lane)
+        nk = dr.gather(mi.Vector3f, records.n, k, column)
+        Ek = dr.gather(mi.Color3f, records.E, k, column)
+        grad_r = dr.gather(mi.Matrix3f, records.grad_r, k, column)
+        grad_t = dr.gather(mi.Matrix3f, records.grad_t, k, column)
+        within_sector = sector_test(near, nk)   # (the record's axes, once per pair)
 
-    width = grid.width
-    count = mi.UInt32(dr.maximum(rows, 0)) * spp
-    i = mi.UInt32(0)
-    while i < count:
-        row = i // spp if spp > 1 else i
-        py = row0 + mi.Int32(row)
-        sample = mi.UInt32(py * width + px) * spp + (i - row * spp)
-        active = dr.gather(mi.Bool, gb.valid, sample)
-        p = dr.gather(mi.Point3f, gb.p, sample, active)
-        n = dr.gather(mi.Vector3f, gb.n, sample, active)
-        w = record_weight(p, n, pk, nk, Rk, kappa)                  # Eq. (2)
-        active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
-        active &= within_sector(p, pk, k, active)                   # (sector_bound)
-        E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
-        buffer.add(sample, accumulate(w), E, active)
-        i += 1
+        n_samples = mi.UInt32(dr.maximum(rows, 0)) * spp
+        i = mi.UInt32(0)
+        row = mi.UInt32(0)
+        s = mi.UInt32(0)
+        while i < n_samples:
+            py = row0 + mi.Int32(row)
+            sample = mi.UInt32(py * mi.Int32(width) + px) * spp + s
+            active = dr.gather(mi.Bool, gb.valid, sample)
+            p = dr.gather(mi.Point3f, gb.p, sample, active)
+            n = dr.gather(mi.Vector3f, gb.n, sample, active)
+            w = record_weight(p, n, pk, nk, Rk, kappa)                  # Eq. (2)
+            active &= contributes(w, p, n, pk, nk, Rk, accuracy)        # Eq. (3)
+            active &= within_sector(p, pk, k, active)                   # (sector_bound)
+            E = extrapolate(Ek, grad_r, grad_t, p, n, pk, nk)           # Eq. (8)
+            buffer.add(sample, w - less, E, active)
+            s += 1
+            wrap = s >= spp
+            row = dr.select(wrap, row + 1, row)
+            s = dr.select(wrap, 0, s)
+            i += 1
+        q += v.slots

@@ -13,6 +13,8 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from . import jit
+
 
 # Groups of dimensions (each takes up to four coordinates)
 PIXEL, APERTURE, EMITTER, BSDF = 0, 1, 2, 3
@@ -34,11 +36,13 @@ class PixelStrata:
     independent.  Arithmetic is in 32-bit fixed point (exact modulo 1).
     """
 
-    def __init__(self, lane: mi.UInt32, spp: int, seed: int):
-        self.spp = spp
-        self.pixel = lane // spp if spp > 1 else lane
-        self.sample = lane - self.pixel * spp
-        self.seed = dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF)
+    def __init__(self, lane: mi.UInt32, spp, seed):
+        # (``spp`` and ``seed`` may be Dr.Jit values; Python numbers enter
+        # the kernels as inputs, not literals: mi_splat.jit)
+        self.spp = spp if not isinstance(spp, int) else jit.divisor(spp)
+        self.pixel = lane // self.spp
+        self.sample = lane - self.pixel * self.spp
+        self.seed = _seed(seed)
 
     @staticmethod
     def continued(pixel: mi.UInt32, point: mi.UInt32, seed: int) -> 'PixelStrata':
@@ -48,7 +52,7 @@ class PixelStrata:
         a pixel stay stratified with the ones it has (adaptive sampling)."""
         out = PixelStrata.__new__(PixelStrata)
         out.spp, out.pixel, out.sample = 1, mi.UInt32(pixel), mi.UInt32(point)
-        out.seed = dr.opaque(mi.UInt32, int(seed) & 0xFFFFFFFF)
+        out.seed = _seed(seed)
         return out
 
     def _shift(self, dim: int) -> mi.UInt32:
@@ -57,6 +61,8 @@ class PixelStrata:
     def point(self, j, per_sample: int, dim: int, size: int):
         """``size`` (2 or 3) coordinates in [0, 1) of estimate ``j`` (of
         ``per_sample`` per image sample) in the group of dimensions ``dim``."""
+        if isinstance(per_sample, int) and per_sample != 1:
+            per_sample = jit.one(mi.UInt32, per_sample)
         m = self.sample * per_sample + mi.UInt32(j)
         alphas = _R2 if size == 2 else _R3
         coords = []
@@ -64,3 +70,10 @@ class PixelStrata:
             bits = m * alpha + self._shift(dim * 4 + a)          # wraps modulo 2^32
             coords.append(mi.Float(bits >> 8) * (1.0 / (1 << 24)))
         return coords
+
+
+def _seed(seed) -> mi.UInt32:
+    """A per-render seed as a kernel input."""
+    if isinstance(seed, int):
+        return jit.one(mi.UInt32, seed & 0xFFFFFFFF)
+    return mi.UInt32(seed)

@@ -123,28 +123,6 @@ def test_radius_clamped_to_pixel_bounds(wall_scene):
     assert aR_pixels.max() > 2
 
 
-def test_noisy_records_get_a_second_set_of_rays():
-    """``refine_error``: a record whose own rays say its irradiance is
-    noisier than the bound gets a second, independent set.  With a bound
-    every record exceeds, the records at the same points have about half
-    the squared error against a 8192-ray recomputation; with a bound none
-    exceeds, they are the records of one set, bit for bit."""
-    import dataclasses
-    scene = cornell(32)
-    integ = splat_integrator(accuracy=0.3)
-    mi.render(scene, integrator=integ, spp=1)
-    rich = integ.recompute_records(scene, 8192)[0].records.to_numpy()['E']
-    base = integ.record_settings
-    errors = {}
-    for name, refine in (('one set', 0.0), ('none refined', 1e9), ('all refined', 1e-9)):
-        integ.record_settings = dataclasses.replace(base, refine=refine)
-        E = integ.recompute_records(scene, 72, seed=5)[0].records.to_numpy()['E']
-        errors[name] = (E, float(np.mean(np.square(E - rich)) / np.mean(np.square(rich))))
-    integ.record_settings = base
-    assert np.array_equal(errors['none refined'][0], errors['one set'][0])
-    assert errors['all refined'][1] < 0.7 * errors['one set'][1], errors
-
-
 def test_recomputed_records_keep_their_reach():
     """The error budget's recomputation (more rays at the same records)
     keeps positions, normals, radii and ``sector_bound``'s reaches, so that

@@ -101,10 +101,22 @@ def test_stats_and_timings():
         assert isinstance(st[key], int) and st[key] > 0
     seconds = st['seconds']
     from mi_splat.pipeline import StageTimer
-    assert set(seconds) == set(StageTimer.STAGES) | {'total'}
-    # the stages ran (each synchronised at its end) and fit in the total
-    assert all(seconds[k] > 0 for k in ('gbuffer', 'records', 'splat', 'direct', 'compose'))
-    assert sum(seconds[k] for k in StageTimer.STAGES) <= seconds['total']
+    assert set(seconds) == set(StageTimer.STAGES) | {'total', 'other'}
+    # the stages ran (each synchronised at its end) and, with the time
+    # between them, add up to the total
+    assert all(seconds[k] > 0 for k in ('gbuffer', 'records', 'splat', 'direct', 'compose',
+                                        'develop'))
+    staged = sum(seconds[k] for k in StageTimer.STAGES)
+    assert staged <= seconds['total'] * (1 + 1e-6)
+    assert staged + seconds['other'] == pytest.approx(seconds['total'], rel=1e-6)
+    # the kernel log: every kernel launched in the render, per stage
+    jit = st['jit']
+    for key in ('compiled', 'cached', 'disk', 'launches', 'codegen_s', 'backend_s',
+                'host_reads'):
+        assert jit[key] == pytest.approx(sum(v[key] for v in jit['stages'].values()))
+    assert jit['launches'] > 0 and jit['compiled'] + jit['cached'] + jit['disk'] > 0
+    assert jit['stages']['pick']['host_reads'] >= st['passes']
+    assert jit['stages']['records']['launches'] > 0
     untimed = splat_integrator(hemisphere_samples=32, stage_timing=False)
     mi.render(scene, integrator=untimed, spp=1)
     assert untimed.stats['seconds']['total'] > 0 and untimed.stats['records'] == st['records']

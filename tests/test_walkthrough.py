@@ -120,17 +120,13 @@ def test_moving_camera_compiles_nothing(filled):
     for t in times:                               # fill along the new path
         other.frame(t)
     other.max_new_records = 0
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history_clear()
-        for t in times[:-1] + 0.37 * (times[1] - times[0]):
-            other.frame(t)
-        history = dr.kernel_history()
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
-    launched = [k for k in history if k.get('type') == dr.KernelType.JIT]
-    compiled = [k for k in launched if not k.get('cache_hit', True)]
-    assert launched and not compiled, f'{len(compiled)} of {len(launched)} kernels compiled'
+    launched = compiled = 0
+    for t in times[:-1] + 0.37 * (times[1] - times[0]):
+        other.frame(t)
+        jit = integ.stats['jit']          # (the render's own kernel log)
+        launched += jit['cached'] + jit['disk'] + jit['compiled']
+        compiled += jit['compiled']
+    assert launched and not compiled, f'{compiled} of {launched} kernels compiled'
 
 
 def test_flicker_measure():
