@@ -293,7 +293,7 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     bound = refine if D * spp > 1 else 0.0
     box = sensor.film().rfilter().is_box_filter()
     est = (routing, emitter_samples, bsdf_samples, hide_emitters, _seed_of(seed))
-    v = jit.values(mi.UInt32, n=spp * D, extra=spp * D * (REFINE_FACTOR - 1))
+    v = jit.values(mi.UInt32, n=spp * D, extra=spp * D * (REFINE_FACTOR - 1), zero=0)
     if not box and D == 1 and not bound:
         # one ray per sample, at the sample's own position: it joins the sample
         L, _ = image_direct(scene, sensor, grid, routing, _sample_strata(grid, seed, 1), 1,
@@ -302,11 +302,15 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
         dr.eval(L)
         return ImageDirect(sample=L)
     pixels = grid.width * grid.height
-    index = dr.arange(mi.UInt32, pixels)
-    store = None if box else _RayStore(pixels * spp * D, index * v.n)
-    total, lum, lum_sq = _pixel_rays(scene, sensor, grid, est, index, 0, v.n, store, counters)
+    # (the first rays and the refinement's are one kernel: both read their
+    # pixels from an array, and their ray counts and offsets are inputs)
+    every = dr.arange(mi.UInt32, pixels)
+    dr.make_opaque(every)
+    store = None if box else _RayStore(pixels * spp * D, v.n)
+    total, lum, lum_sq = _pixel_rays(scene, sensor, grid, est, every, v.zero, v.n, store,
+                                     counters)
+    dr.eval(total, lum, lum_sq)
     noisy = noisy_pixels(lum, lum_sq, spp * D, bound) if bound else None
-    dr.eval(total, noisy)
     picked = jit.compress(noisy) if bound else None
     refined = dr.width(picked) if bound else 0
     if not refined:
@@ -315,9 +319,7 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
         return ImageDirect(rays=(store.L, store.pos, None))
     # the refined pixels' further rays: the points of their sequences after
     # the first spp D (stratified with those)
-    k = dr.arange(mi.UInt32, refined)
-    more_store = None if box else _RayStore(refined * spp * D * (REFINE_FACTOR - 1),
-                                            k * v.extra)
+    more_store = None if box else _RayStore(refined * spp * D * (REFINE_FACTOR - 1), v.extra)
     more, _, _ = _pixel_rays(scene, sensor, grid, est, picked, v.n, v.extra, more_store,
                              counters)
     if box:
@@ -343,12 +345,12 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
 
 class _RayStore:
     """Where :func:`_pixel_rays` writes each ray's light and film position
-    (``base + m`` for ray m of a lane)."""
+    (``lane * stride + m`` for ray m of a lane)."""
 
-    def __init__(self, size: int, base):
+    def __init__(self, size: int, stride):
         self.L = dr.empty(mi.Color3f, size)
         self.pos = dr.empty(mi.Point2f, size)
-        self.base = base
+        self.stride = stride
 
 
 def _seed_of(seed) -> int:
@@ -379,13 +381,16 @@ def _valid(L, counters, active=True):
 
 
 @dr.syntax
-def _pixel_rays(scene, sensor, grid, est, pixel, first, count, store, counters):
-    """For each lane's grid pixel ``pixel``: its rays ``first .. first +
-    count - 1`` (points of the pixel's stratified sequence, continued past
-    its first ``spp D`` for refinement): the sum of their light, of its
-    luminance and of its squared luminance, and, with ``store``, each ray's
-    light and film position."""
+def _pixel_rays(scene, sensor, grid, est, pixels, first, count, store, counters):
+    """One lane per entry of ``pixels`` (grid pixels, an evaluated array):
+    its rays ``first .. first + count - 1`` (points of the pixel's stratified
+    sequence, continued past its first ``spp D`` for refinement): the sum of
+    their light, of its luminance and of its squared luminance, and, with
+    ``store``, each ray's light and film position."""
     routing, emitter_samples, bsdf_samples, hide_emitters, seed = est
+    lane = dr.arange(mi.UInt32, dr.width(pixels))
+    pixel = dr.gather(mi.UInt32, pixels, lane)
+    base = lane * store.stride if store is not None else None
     qg = pixel + grid.dev.first // grid.dev.spp          # the pixel in the whole film
     sample = pixel * grid.dev.spp                        # (its first sample: its position)
     # (a frozen dataclass read in a symbolic loop would be taken for loop state)
@@ -404,9 +409,9 @@ def _pixel_rays(scene, sensor, grid, est, pixel, first, count, store, counters):
         L = dr.select(bad, 0.0, L)
         if store is not None:
             for i in range(3):
-                dr.scatter(store.L[i], L[i], store.base + m)
+                dr.scatter(store.L[i], L[i], base + m)
             for i in range(2):
-                dr.scatter(store.pos[i], pos[i], store.base + m)
+                dr.scatter(store.pos[i], pos[i], base + m)
         total += L
         y = mi.luminance(L)
         lum += y

@@ -9,6 +9,7 @@ This is the plugin's Mitsuba face: parameters (:mod:`mi_splat.settings`),
 from __future__ import annotations
 
 import dataclasses
+import gc
 import os
 from contextlib import contextmanager
 
@@ -174,13 +175,25 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     @contextmanager
     def _jit_log(self):
         """The kernel log of one render (``stats['jit']``), and its frame
-        (:class:`mi_splat.jit.Frame`)."""
-        with jit.Frame():
-            log = jit.KernelLog().open()
-            try:
-                yield log
-            finally:
-                log.close()
+        (:class:`mi_splat.jit.Frame`).  Python's cyclic garbage collector
+        is paused meanwhile: it could free another scene's plugins while a
+        kernel is being traced, and a call traced before with one instance
+        of a kind of plugin and one traced after with several would put
+        the same function into one kernel twice, as a direct and an
+        indirect callable of one name, which LLVM rejects ("invalid
+        redefinition of function"; docs/engineering-notes.md)."""
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            with jit.Frame():
+                log = jit.KernelLog().open()
+                try:
+                    yield log
+                finally:
+                    log.close()
+        finally:
+            if collecting:
+                gc.enable()
 
     def _finish(self, timer, log):
         """Add the development's seconds and the kernel log to the stats."""

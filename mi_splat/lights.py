@@ -82,7 +82,12 @@ class EmitterSet:
         self.environment, self.surface = environment, surface
         if not self.members:
             return
-        self.ptrs = mi.EmitterPtr(self.members)
+        # (at least two entries: a single pointer is a literal, and Dr.Jit
+        # compiles a call through it as a direct "callable" whose name can
+        # clash with an indirect callable's of the same kernel: LLVM then
+        # rejects the module, "invalid redefinition of function"; see
+        # docs/engineering-notes.md)
+        self.ptrs = mi.EmitterPtr(self.members * (2 if len(self.members) == 1 else 1))
         weights = [float(e.sampling_weight()) for e in self.members]
         self.total_weight = sum(weights)
         self.distr = mi.DiscreteDistribution(mi.Float(weights))

@@ -126,52 +126,32 @@ def test_unsupported_sensor_says_why():
     assert_render_fails(mi.load_dict(d), 'RadianceMeter cannot be splatted')
 
 
-BATCH = """
-import mitsuba as mi, numpy as np
-mi.set_variant('{variant}')
-import mi_splat
-d = mi.cornell_box()
-T = mi.ScalarTransform4f
-a = {{k: v for k, v in d['sensor'].items() if k not in ('film', 'sampler')}}
-b = dict(a, to_world=T().look_at(origin=[0.5, 0, 3.9], target=[0, 0, 0], up=[0, 1, 0]))
-d['sensor'] = {{'type': 'batch', 'a': a, 'b': b, 'sampler': {{'type': 'independent'}},
-               'film': {{'type': 'hdrfilm', 'width': 128, 'height': 64,
-                        'rfilter': {{'type': 'box'}}}}}}
-scene = mi.load_dict(d)
-integ = mi.load_dict({{'type': 'radiance_cache_splat'}})
-img = np.array(mi.render(scene, integrator=integ, spp=4, seed=1))
-ref = np.array(mi.render(scene, integrator=mi.load_dict({{'type': 'path', 'max_depth': 3}}),
-                         spp=512, seed=2))
-print('shape', img.shape, 'views', integ.stats['views'], 'uncovered', integ.stats['uncovered'],
-      'records', integ.stats['records'])
-for v in (slice(0, 64), slice(64, 128)):
-    print('ratio', img[:, v].mean() / ref[:, v].mean())
-print('differ', not np.allclose(img[:, :64], img[:, 64:], rtol=0.05))
-"""
-
-
 def test_batch_sensor_renders_each_view_like_path():
     """A batch of two perspective views: each view's part of the film
-    matches `path`, with the placement of a single view (no runaway).
-    (In its own process: run after some fifty other renders in one process,
-    Dr.Jit 1.5's LLVM backend once aborted in this render with "invalid
-    redefinition of function" in a kernel's callables; see
+    matches `path`, with the placement of a single view (no runaway).  (It
+    runs in the suite's process: Dr.Jit 1.5 once aborted this render after
+    some fifty others with "invalid redefinition of function", a function
+    traced as a direct and as an indirect callable in one kernel when the
+    number of registered plugins changed mid-render; renders now pause
+    Python's garbage collector and keep pointer arrays two wide, see
     docs/engineering-notes.md.)"""
-    import subprocess
-    import sys
-    from conftest import ROOT, VARIANT
-    out = subprocess.run([sys.executable, '-c', BATCH.format(variant=VARIANT)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    lines = dict(line.split(' ', 1) for line in out.stdout.strip().splitlines()
-                 if line.split(' ', 1)[0] in ('shape', 'differ'))
-    assert lines['shape'].startswith('(64, 128, 3) views 2 uncovered 0')
-    assert int(lines['shape'].split()[-1]) < 2000
-    ratios = [float(line.split()[1]) for line in out.stdout.splitlines()
-              if line.startswith('ratio')]
-    assert len(ratios) == 2 and all(abs(r - 1) < 0.02 for r in ratios), ratios
-    assert lines['differ'] == 'True'
-
+    d = mi.cornell_box()
+    T = mi.ScalarTransform4f
+    a = {k: v for k, v in d['sensor'].items() if k not in ('film', 'sampler')}
+    b = dict(a, to_world=T().look_at(origin=[0.5, 0, 3.9], target=[0, 0, 0], up=[0, 1, 0]))
+    d['sensor'] = {'type': 'batch', 'a': a, 'b': b, 'sampler': {'type': 'independent'},
+                   'film': {'type': 'hdrfilm', 'width': 128, 'height': 64,
+                            'rfilter': {'type': 'box'}}}
+    scene = mi.load_dict(d)
+    integ = splat_integrator()
+    img = np.array(mi.render(scene, integrator=integ, spp=4, seed=1))
+    ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 3}),
+                             spp=512, seed=2))
+    assert img.shape == (64, 128, 3) and integ.stats['views'] == 2
+    assert integ.stats['uncovered'] == 0 and integ.stats['records'] < 2000
+    for v in (slice(0, 64), slice(64, 128)):
+        assert abs(img[:, v].mean() / ref[:, v].mean() - 1) < 0.02
+    assert not np.allclose(img[:, :64], img[:, 64:], rtol=0.05)
 
 def test_orthographic_sensor_matches_path():
     d = mi.cornell_box()
