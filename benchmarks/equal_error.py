@@ -11,7 +11,10 @@ records, rays cast and rays per second, and the render's error budget
 against a converged ``path`` reference (two cached halves, see
 ``mi_splat.reference``), subtracts the reference's own noise from every
 relMSE, and interpolates, on path's log-log error/time curve, the time path
-needs to reach the splat image's error.  Results go to stdout and to
+needs to reach the splat image's error.  Both are also timed on their first
+render in a new process (:mod:`mi_splat.evaluation.first`), with the
+kernels on disk and with an empty kernel cache (``--no-first`` skips it).
+Results go to stdout and to
 ``benchmarks/results/<scene>_<res>_a<accuracy>.json``.
 """
 
@@ -55,6 +58,8 @@ def add_render_arguments(p):
     p.add_argument('--ref-spp', type=int, default=2048)
     p.add_argument('--no-budget', action='store_true', help='skip the error budget')
     p.add_argument('--path-spp', default='8,16,32,64,128,256')
+    p.add_argument('--no-first', action='store_true',
+                   help='skip the first renders in new processes')
     return p
 
 
@@ -124,6 +129,12 @@ def main(argv=None):
         curve.append((t, relmse(img, ref), spp))
     t_equal = equal_error_time([(c[0], net(c[1])) for c in curve], net(err))
 
+    # --------------------- first renders, new processes ----------------------
+    first = None
+    if not args.no_first:
+        from mi_splat.evaluation.first import first_renders
+        first = first_renders(scene_file, args.res, args.spp, params)
+
     result = {
         'scene': args.scene, 'machine': machine(), 'res': args.res, 'accuracy': args.accuracy, 'spp': args.spp,
         'emitter_samples': integ.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
@@ -138,6 +149,7 @@ def main(argv=None):
         'path_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1], 'relmse_net': net(c[1])}
                        for c in curve],
         'path_equal_error_s': t_equal, 'speedup': t_equal / secs,
+        'first_render': first, 'jit': stats['jit'],
     }
     tag = f'_ra{args.radiance_accuracy}' if args.radiance_accuracy is not None else ''
     out = ROOT / 'benchmarks' / 'results' / f'{args.scene}_{args.res}_a{args.accuracy}{tag}.json'
@@ -147,7 +159,11 @@ def main(argv=None):
     print(f'\nradiance_cache_splat, {args.scene} {args.res}x{args.res}, a = {args.accuracy}, '
           f'{args.spp} spp x {integ.emitter_samples} emitter samples, '
           f'{stats["hemisphere_samples"]} rays per record')
-    print(f'  first render (with kernel compilation): {cold:.2f} s')
+    print(f'  first render in this process (compiles its kernels): {cold:.2f} s')
+    if first:
+        print(f'  first render in a new process: {first["splat"]["disk"]:.2f} s with the kernels '
+              f'on disk, {first["splat"]["empty"]:.2f} s with an empty kernel cache '
+              f'({first["splat"]["compiled"]} kernels compiled)')
     print(f'  warm render, median of {args.runs}:       {secs:.2f} s')
     for k, v in stage.items():
         if k != 'total':
@@ -169,8 +185,11 @@ def main(argv=None):
     print('\npath max_depth=3 (warm):')
     for t, e, spp in curve:
         print(f'  {spp:5d} spp  {t:7.2f} s  relMSE {e:.2e}  net {net(e):.2e}')
+    if first:
+        print(f'  first render in a new process ({args.spp} spp): {first["path"]["disk"]:.2f} s '
+              f'with its kernel on disk, {first["path"]["empty"]:.2f} s with an empty cache')
     print(f'  time to reach net relMSE {net(err):.2e}: {t_equal:.1f} s  ->  '
-          f'equal-error speedup {t_equal / secs:.1f}x')
+          f'equal-error speedup {t_equal / secs:.1f}x (warm)')
     print(f'\nwrote {out.relative_to(ROOT)}')
     return result
 

@@ -27,7 +27,8 @@ def _parser():
     r.add_argument('--direct-light', choices=('auto', 'exact', 'sample', 'cache'),
                    help='light routing (default auto)')
     r.add_argument('--direct-supersampling', type=int,
-                   help='direct-light camera rays per pixel sample (default 4)')
+                   help="direct-light camera rays per pixel sample (default auto: "
+                        "8, 4, 2 at 1, 4, 16 spp with an area light)")
     r.add_argument('--direct-refine', type=float,
                    help="bound on a pixel's relative variance above which its direct light "
                         'gets 4x the rays (default 2e-3; 0: off)')
@@ -95,7 +96,20 @@ def _parser():
     sw.add_argument('--ref-spp', type=int, default=2048)
     sw.add_argument('--budget', action='store_true',
                     help='also measure the error budget of every splat configuration')
+    sw.add_argument('--no-first', action='store_true',
+                    help='skip the first render of each configuration in a new process')
     return p
+
+
+def stage_line(stats: dict) -> str:
+    """The stage times and the kernel log of a render, in two lines."""
+    sec = stats['seconds']
+    stages = ', '.join(f'{k} {v:.3f}' for k, v in sec.items() if k != 'total' and v >= 5e-4)
+    j = stats['jit']
+    return (f'seconds: {sec["total"]:.3f} total ({stages})\n'
+            f'kernels: {j["compiled"]} compiled, {j["cached"]} from memory, {j["disk"]} from '
+            f'disk, {j["launches"]} launches, {j["codegen_s"] + j["backend_s"]:.3f} s codegen '
+            f'and compilation, {j["host_reads"]} host reads')
 
 
 def _numbers(text, kind):
@@ -182,7 +196,7 @@ def _sweep(args) -> int:
         splat_spp=_numbers(args.splat_spp, int),
         emitter_samples=_numbers(args.emitter_samples, int),
         path_spp=_numbers(args.path_spp, int), reference_spp=args.ref_spp,
-        budget=args.budget)
+        budget=args.budget, first=not args.no_first)
     result = sweep.run_sweep(args.scene, args.res, config)
     out = pathlib.Path(args.out)
     stem = f'{pathlib.Path(args.scene).stem}_{args.res}'
@@ -242,6 +256,7 @@ def _render(args) -> int:
     print(f'{args.scene}: {image.shape[1]}x{image.shape[0]}, '
           f'{stats["samples"]} samples, accuracy {integrator.accuracy}')
     print(json.dumps(stats, indent=2, default=float))
+    print(stage_line(stats))
     print(f'wrote {out} and {png}')
     if args.compare:
         _compare(args, scene, integrator, out.with_name(out.stem + '_vs_path.png'))

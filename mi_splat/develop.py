@@ -186,11 +186,16 @@ def split_layers(image, names, alpha: bool = False) -> dict:
     return out
 
 
-def to_film(film: mi.Film, data: mi.TensorXf) -> mi.TensorXf:
+def to_film(film: mi.Film, data: list) -> mi.TensorXf:
     """Put an (H, W, C + 1) output (:meth:`Output.tensor`: the film's own
-    channels, its weight channel, the AOVs) into ``film`` and develop it, so
-    that ``film.bitmap()`` holds it; the developed image, evaluated."""
-    film.put_block(mi.ImageBlock(tensor=data, offset=film.crop_offset(), rfilter=film.rfilter()))
+    channels, its weight channel, the AOVs), the one entry of the list
+    ``data``, into ``film`` and develop it, so that ``film.bitmap()`` holds
+    it; the developed image, evaluated.  The output is dropped once the film
+    holds it (taken out of ``data``), before the developed image is made:
+    three images at once, not four (a 20000^2 render peaked at 17 GB)."""
+    block = mi.ImageBlock(tensor=data.pop(), offset=film.crop_offset(), rfilter=film.rfilter())
+    film.put_block(block)
+    del block
     image = film.develop()
     dr.eval(image)
     return image

@@ -136,7 +136,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             names = ('rgb',) + self.settings.aov_layers
             _check_memory(sensor, spp, self.settings.band_samples, names, alpha)
             film.prepare(self.aov_names())
-            data = self._render_views(scene, sensor, seed, spp, names, alpha, log=log)
+            data = [self._render_views(scene, sensor, seed, spp, names, alpha, log=log)]
             timer = StageTimer(True, log)
             with timer('develop'):
                 image = _to_film(film, data)       # (evaluated: no work is left lazy)
@@ -434,15 +434,23 @@ del _p
 _to_film = develop.to_film
 
 
-BYTES_PER_SAMPLE = 300    # per sample of a band while it renders (measured peaks: 80-148)
+# Resident bytes per sample of a band while it renders, at its peak:
+# measured 72-76 (Cornell box, sun-and-sky Sponza, 4 spp, with and without
+# AOVs) and 134 (glossy Cornell box: radiance records' buffer and the camera
+# rays the glossy lobes read) with benchmarks/memory.py; this is above both.
+BYTES_PER_SAMPLE = 160
+# ... and per direct-light ray where the film's filter is not a box (each
+# ray is developed at its own position: its light, position and weight)
+BYTES_PER_RAY = 32
 
 
 def _check_memory(sensor, spp, band_samples, names, alpha):
     """Refuse, before anything runs, a render that cannot fit in memory: a
-    band's samples (BYTES_PER_SAMPLE each; a 3840 x 2160 x 4 spp render in 8
-    bands peaks at 1.00 GB, benchmarks/memory.py) and the film's pixels, held three times over
-    (the developed image, the film's block, the result), against the
-    machine's memory (LLVM backend; other backends are not checked)."""
+    band's samples (BYTES_PER_SAMPLE each, and BYTES_PER_RAY per
+    direct-light ray where the filter is not a box) and the film's pixels,
+    held three times over (the developed image, the film's block, the
+    result), against the machine's memory (LLVM backend; other backends
+    are not checked)."""
     if not mi.variant().startswith('llvm'):
         return
     try:
@@ -453,7 +461,10 @@ def _check_memory(sensor, spp, band_samples, names, alpha):
     w, h = [int(v) for v in film.crop_size()]
     spp = spp or sensor.sampler().sample_count()
     channels = sum(develop.width(n, alpha) for n in names) + 1     # (+ the weight)
-    need = min(w * h * spp, band_samples) * BYTES_PER_SAMPLE + 3 * w * h * channels * 4
+    per_sample = BYTES_PER_SAMPLE
+    if not film.rfilter().is_box_filter():
+        per_sample += BYTES_PER_RAY * 8 * 2          # (up to 8 rays, and their refinement)
+    need = min(w * h * spp, band_samples) * per_sample + 3 * w * h * channels * 4
     if need > 0.9 * total:
         raise MemoryError(
             f'radiance_cache_splat: a {w} x {h} render of {channels} channels needs about '

@@ -124,7 +124,8 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     # (the records counted: not those computed only to keep arrays two wide;
     # the mask is there in every pass, so that they all have the same kernel)
     live = dr.arange(mi.UInt32, K) < jit.one(mi.UInt32, K - pad)
-    sums = _record_sums(points, L, r, M, N, seed_u, near, v.sector, N >= SECTORS)
+    sums = _record_sums(points, L, r, M, N, seed_u, near, v.sector, N >= SECTORS,
+                        settings.radius)
 
     # --------------------------- Record fields ---------------------------
     E = mi.Color3f(sums['E']) * v.pi_over_count
@@ -196,19 +197,18 @@ def _seen_rings(M):
     return max(1, int(math.floor(0.8 * M + 1e-6)))
 
 
-_SCALARS = ('inv_r', 'lum_r2', 'lum_dsq', 'inv_r_seen', 'inv_rp_low', 'hits')
-
-
 @dr.syntax
-def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_columns):
+def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_columns,
+                 radius='harmonic'):
     """Per record (one lane each): the sums over its M x N cells of the
     irradiance, inverse distances, rotational and translational gradient
     terms, as a dict: ``E`` (Color3f), ``grad_r``, ``grad_t`` (Matrix3f,
-    row-major per channel), ``inv_r`` (sum of 1/r), ``lum_r2`` (of the
-    luminance over r^2), ``lum_dsq`` (of the squared luminance differences
-    between neighbouring cells of a column), ``inv_r_seen`` (of 1/r over the
-    rings with sin^2 theta <= 0.8), ``inv_rp_low`` (of r^-GRAZING_P over the
-    rings with sin^2 theta >= 1/2) and ``hits`` (rays that hit a surface).
+    row-major per channel), ``inv_r`` (sum of 1/r), ``inv_rp_low`` (of
+    r^-GRAZING_P over the rings with sin^2 theta >= 1/2), ``hits`` (rays that
+    hit a surface), and, for the ``radius`` rules that read them,
+    ``lum_r2`` (of the luminance over r^2: ``'radiance'``) and
+    ``inv_r_seen`` (of 1/r over the rings with sin^2 theta <= 0.8:
+    ``'hemicube'``); 0 otherwise.
 
     The lane walks its columns k = 0..N-1 and, in each, the rings j =
     0..M-1, so cell (j-1, k) is the previous iteration's value and only cell
@@ -235,8 +235,8 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
     gt = dr.zeros(mi.Matrix3f, K)
     inv_r = mi.Float(0.0)
     lum_r2 = mi.Float(0.0)
-    lum_dsq = mi.Float(0.0)
     inv_r_seen = mi.Float(0.0)
+    radiance, hemicube = radius == 'radiance', radius == 'hemicube'   # (else they stay 0)
     inv_rp_low = mi.Float(0.0)
     hits = mi.UInt32(0)
     sector_sum = mi.Float(0.0)       # (by_columns: the current sector's grazing sum)
@@ -255,10 +255,8 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
         cgt = dr.zeros(mi.Matrix3f, K)
         c_inv_r = mi.Float(0.0)
         c_lum_r2 = mi.Float(0.0)
-        c_lum_dsq = mi.Float(0.0)
         c_inv_r_seen = mi.Float(0.0)
         c_inv_rp_low = mi.Float(0.0)
-        lum_prev = mi.Float(0.0)
         L_prev = mi.Color3f(0.0)
         r_prev = mi.Float(dr.inf)
         j = mi.UInt32(0)
@@ -292,14 +290,14 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
             cgr += _outer(L_j * (pi_s * _ring_tan(jf, Mf)), v_phi)
             cE += L_j
             c_inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
-            c_inv_r_seen += dr.select(j < nv.seen, dr.rcp(r_j), 0.0)
+            if hemicube:
+                c_inv_r_seen += dr.select(j < nv.seen, dr.rcp(r_j), 0.0)
             c_inv_rp_low += dr.select(j >= nv.low, dr.minimum(dr.power(dr.rcp(r_j), GRAZING_P),
                                                               GRAZING_CAP), 0.0)
-            lum_j = _luminance(L_j[0], L_j[1], L_j[2])
-            c_lum_r2 += lum_j * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
-            c_lum_dsq += dr.select(j > 0, dr.square(lum_j - lum_prev), 0.0)
+            if radiance:
+                lum_j = _luminance(L_j[0], L_j[1], L_j[2])
+                c_lum_r2 += lum_j * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
             hits += dr.select(dr.isfinite(r_j), 1, 0)
-            lum_prev = lum_j
             L_prev = L_j
             r_prev = r_j
             j += 1
@@ -309,7 +307,6 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
         gt += cgt
         inv_r += c_inv_r
         lum_r2 += c_lum_r2
-        lum_dsq += c_lum_dsq
         inv_r_seen += c_inv_r_seen
         inv_rp_low += c_inv_rp_low
         if near is not None:
@@ -330,5 +327,4 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
         k += 1
 
     return {'E': E, 'grad_r': gr, 'grad_t': gt, 'inv_r': inv_r, 'lum_r2': lum_r2,
-            'lum_dsq': lum_dsq, 'inv_r_seen': inv_r_seen, 'inv_rp_low': inv_rp_low,
-            'hits': hits}
+            'inv_r_seen': inv_r_seen, 'inv_rp_low': inv_rp_low, 'hits': hits}

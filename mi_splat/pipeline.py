@@ -26,7 +26,7 @@ from typing import TypedDict
 import drjit as dr
 import mitsuba as mi
 
-from . import direct, gbuffer, hsh, jit, placement
+from . import direct, gbuffer, hsh, jit, placement, settings as params
 from .gbuffer import GBuffer, SampleGrid
 from .brdf import NOT_DIFFUSE
 from .gather import clamp_to_neighbours, gather, lookup
@@ -56,6 +56,7 @@ class RenderStats(TypedDict):
     seconds: dict               # per stage (StageTimer.STAGES) and 'total'
     invalid_samples: int        # samples (and direct-light rays) with NaN or negative light
     direct_refined: int         # pixels whose direct light got more rays (direct_refine)
+    direct_supersampling: int   # the direct light's camera rays per sample (its 'auto' resolved)
     bands: int                  # bands of rows the film was rendered in (band_samples)
     clamped: dict               # per kind: new records whose radius hit the 'min' or 'max' bound
 
@@ -343,11 +344,18 @@ def _place(settings, gb, grid, runs, timer, budget=None, points=None):
     return placed
 
 
+def _direct_rays_per_sample(settings, grid, routing) -> int:
+    """``direct_supersampling`` at this render's spp and lights."""
+    return params.direct_rays_per_sample(settings.direct_supersampling, grid.spp,
+                                         bool(routing.sampled))
+
+
 def _direct(ctx, settings, sensor, grid, seed, counters) -> direct.ImageDirect:
     """Visible emission and direct light (times the sensor's weight), each
     emitter by its route (:func:`mi_splat.direct.direct_stage`)."""
     routing = ctx.routing if settings.max_depth != 1 else LightRouting.none()
-    return direct.direct_stage(ctx.scene, sensor, grid, routing, settings.direct_supersampling,
+    return direct.direct_stage(ctx.scene, sensor, grid, routing,
+                               _direct_rays_per_sample(settings, grid, routing),
                                settings.emitter_samples, settings.bsdf_samples,
                                settings.hide_emitters, settings.direct_refine, seed, counters)
 
@@ -513,7 +521,8 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     # rays of a sample, and those a refined pixel's samples add
     per_ray = direct.direct_rays(ctx.routing, 1, settings.emitter_samples,
                                  settings.bsdf_samples) if settings.max_depth != 1 else 1
-    D = settings.direct_supersampling
+    D = _direct_rays_per_sample(settings, grid, ctx.routing if settings.max_depth != 1
+                                else LightRouting.none())
     direct_total = per_ray * (D * grid.count + refined * grid.spp * D * (direct.REFINE_FACTOR - 1))
     record_rays = sum(r.rays + counts.get(f'{run.kind.name}_hits', 0) * run.kind.hit_rays
                       for run, r in zip(runs, placed))
@@ -527,7 +536,7 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
         passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
         covered=1.0 - uncovered / served if served else 1.0,
         rays=grid.count + direct_total + record_rays + traced_rays,
-        direct_refined=refined,
+        direct_refined=refined, direct_supersampling=D,
         hemisphere_samples=ctx.record_settings.strat.count,
         samples=grid.count, lights=ctx.routing.summary(),
         splat_pairs=counts.get('splat_tiles', 0) * TILE * TILE * grid.spp,

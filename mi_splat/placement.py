@@ -172,6 +172,28 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             for kind, st in zip(kinds, state)]
 
 
+@dr.syntax
+def _alone(keep, table, cell, cells, epoch, prio, salt, pos, c2, grid):
+    """``keep`` where no pick in a neighbouring cell is closer than the cell
+    size and of lower priority.  (Under a symbolic condition: SIMD packets
+    without a cell's pick, most of them, skip the eight lookups.)"""
+    icx, icy, incx, incy = cells
+    if keep:
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                if dx != 0 or dy != 0:
+                    ok = keep & (icx + dx >= 0) & (icx + dx < incx) \
+                        & (icy + dy >= 0) & (icy + dy < incy)
+                    other = dr.gather(mi.UInt64, table,
+                                      mi.UInt32(mi.Int32(cell) + dy * incx + dx), ok)
+                    ok &= mi.UInt32(other >> 32) == epoch            # a pick there in this pass
+                    other_prio = ~mi.UInt32(other & 0xFFFFFFFF)
+                    ox, oy = grid.value.pixel_of((other_prio - salt) * PRIORITY_INV)
+                    close = dr.squared_norm(mi.Point2f(mi.Float(ox), mi.Float(oy)) - pos) < c2
+                    keep &= ~(ok & (other_prio < prio) & close)
+    return keep
+
+
 def subset(chosen, n: int, pass_index: int):
     """``n`` of the ``chosen`` samples, pseudo-randomly (by a hash priority),
     in sample order.  (Few entries: done on the host.)"""
@@ -231,25 +253,13 @@ class _Picker:
 
         pos = mi.Point2f(mi.Float(x), mi.Float(y))
         c2 = mi.Float(c_u * c_u)
-        icx, icy, incx, incy = mi.Int32(cx), mi.Int32(cy), mi.Int32(ncx), mi.Int32(ncy)
+        cells = (mi.Int32(cx), mi.Int32(cy), mi.Int32(ncx), mi.Int32(ncy))
         keeps = []
         for i, mask in uncovered:
             table = self.tables[i]
             keep = mask & (dr.gather(mi.UInt64, table, cell, mask) == key)   # the cell's pick
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    if dx == 0 and dy == 0:
-                        continue
-                    ok = keep & (icx + dx >= 0) & (icx + dx < incx) \
-                        & (icy + dy >= 0) & (icy + dy < incy)
-                    other = dr.gather(mi.UInt64, table, mi.UInt32(mi.Int32(cell) + dy * incx + dx),
-                                      ok)
-                    ok &= mi.UInt32(other >> 32) == v.epoch          # a pick there in this pass
-                    other_prio = ~mi.UInt32(other & 0xFFFFFFFF)
-                    ox, oy = grid.pixel_of((other_prio - v.salt) * PRIORITY_INV)
-                    close = dr.squared_norm(mi.Point2f(mi.Float(ox), mi.Float(oy)) - pos) < c2
-                    keep &= ~(ok & (other_prio < prio) & close)
-            keeps.append(keep)
+            keeps.append(_alone(keep, table, cell, cells, v.epoch, prio, v.salt, pos, c2,
+                                jit.Hidden(grid)))
         dr.eval(*keeps)                                              # (one kernel)
         return [jit.compress(keep) for keep in keeps]
 

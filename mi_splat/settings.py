@@ -26,6 +26,16 @@ from . import hsh, lights
 MIN_RADIUS_AT_1000 = 8.0
 
 
+def direct_rays_per_sample(value, spp: int, sampled: bool) -> int:
+    """The ``direct_supersampling`` of a render at ``spp``: the number
+    itself, or for ``'auto'`` round(8 / sqrt(spp)) within [1, 8] where an
+    emitter is ``sampled`` (its light is noisy), within [1, 4] where none
+    is (the direct light is exact: only its edges need rays)."""
+    if value != 'auto':
+        return int(value)
+    return int(min(8 if sampled else 4, max(1, round(8.0 / math.sqrt(max(spp, 1))))))
+
+
 def min_radius_pixels(value, film_size) -> float:
     """The ``min_radius`` in pixels for a film of ``film_size`` (width,
     height): the number itself, or for ``'auto'`` MIN_RADIUS_AT_1000
@@ -216,11 +226,15 @@ PARAMETERS = (
         "stratified across each pixel's samples. ``'exact'``: as ``'auto'`` but "
         "environments sampled too; ``'sample'``: every emitter sampled, as in Mitsuba's "
         "``direct``; ``'cache'``: as ``'auto'``, and area lights through the cache too.")),
-    Param('direct_supersampling', int, 4, lo=1, hi=64, doc=(
+    Param('direct_supersampling', int, 'auto', lo=1, hi=64, auto=True, doc=(
         "Camera rays per pixel sample for the visible emission and the direct light: the "
         "direct light, where an image's contrast is (shadow edges, lights seen "
         "directly), anti-aliases on that many times more samples than the cached light, "
-        "which is smooth, needs.")),
+        "which is smooth, needs. ``'auto'``: round(8 / sqrt(spp)), at most 8 where an "
+        "emitter is sampled (area lights: their light is noisy) and 4 where every "
+        "emitter is exact or cached (8, 4, 2 rays at 1, 4, 16 spp with an area light; "
+        "4, 4, 2 without): the best time x error of the chart at 1, 4 and 16 spp "
+        "(docs/measurements.md); ``stats['direct_supersampling']`` says which.")),
     Param('direct_refine', float, 2e-3, lo=0.0, doc=(
         "Adaptive anti-aliasing of the direct light: a pixel whose direct-light rays "
         "disagree, so that their mean's relative variance, Var / (N (mean^2 + 0.01)) "
@@ -289,9 +303,10 @@ PARAMETERS = (
     Param('band_samples', int, 1 << 22, lo=1 << 12, hi=1 << 31, doc=(
         "Most image samples rendered at once: a film with more is rendered in "
         "horizontal bands of whole rows that share the record caches (a band's records "
-        "serve the next), so that memory stays bounded whatever the image size (about "
-        "300 bytes per sample of a band are resident while it renders). Films that "
-        "sample their filter's border render in one band.")),
+        "serve the next), so that memory stays bounded whatever the image size (at most "
+        "75 bytes per sample of a band are resident while it renders, 135 on glossy "
+        "surfaces, measured by benchmarks/memory.py). Films that sample their filter's "
+        "border render in one band.")),
     Param('stage_timing', bool, True, doc=(
         "Synchronise the device at the end of each stage so that "
         "``stats['seconds']`` gives each stage's own time (Dr.Jit runs kernels "

@@ -245,8 +245,9 @@ def test_delta_lights_are_exact():
     # one shadow ray per light, no BSDF sample
     # (and as many per ray again, three times, in the pixels refined)
     st = integ.stats
-    assert st['rays'] == st['samples'] * (1 + integ.direct_supersampling * (1 + 3)) + \
-        st['direct_refined'] * integ.direct_supersampling * 3 * (1 + 3)
+    D = st['direct_supersampling']
+    assert D == 4                       # ('auto' at 1 spp, every light exact)
+    assert st['rays'] == st['samples'] * (1 + D * (1 + 3)) + st['direct_refined'] * D * 3 * (1 + 3)
 
 
 def test_many_delta_lights_are_sampled():
@@ -287,8 +288,9 @@ def test_area_light_samples_are_stratified_across_a_pixel():
     scene = soft_shadow_scene()
     ref = np.array(mi.render(scene, integrator=mi.load_dict(
         {'type': 'direct', 'emitter_samples': 16, 'bsdf_samples': 16}), spp=4096, seed=9))
-    ours = {spp: np.array(mi.render(scene, integrator=splat_integrator(max_depth=2, direct_refine=0),
-                                    spp=spp, seed=3)) for spp in (4, 64)}
+    ours = {spp: np.array(mi.render(scene, integrator=splat_integrator(
+        max_depth=2, direct_refine=0, direct_supersampling=4), spp=spp, seed=3))
+        for spp in (4, 64)}
     mse = {spp: np.mean((img - ref) ** 2) for spp, img in ours.items()}
     theirs = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=64,
                                 seed=3))

@@ -43,6 +43,21 @@ def test_sweep_small(tmp_path):
     assert 'speedup' in sweep.summary(result)
 
 
+def test_first_render_in_a_new_process():
+    """The first render in a new process, for the splat (with an empty
+    kernel cache it compiles, with the kernels on disk it does not) and for
+    path: seconds that benchmarks and charts report beside warm ones."""
+    from mi_splat.evaluation.first import first_render
+    scene = SCENES / 'cornell_box.xml'
+    params = {'type': 'radiance_cache_splat', 'hemisphere_samples': 32}
+    empty = first_render(scene, 16, 1, params, empty_cache=True)
+    disk = first_render(scene, 16, 1, params)
+    path = first_render(scene, 16, 1, None)
+    assert empty['compiled'] > 5 and disk['compiled'] == 0
+    assert empty['seconds'] > disk['seconds'] > 0 and path['seconds'] > 0
+    assert path['compiled'] is None and empty['launches'] > 0
+
+
 def test_reference_command_caches(tmp_path):
     env = {'MI_SPLAT_CACHE': str(tmp_path)}
     cmd = [sys.executable, '-m', 'mi_splat', '--variant', VARIANT, 'reference',

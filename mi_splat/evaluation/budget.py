@@ -30,7 +30,9 @@ part               the render that removes it (against the one before)
 
 Parts can come out slightly negative where a source is below the noise of
 the measurement.  ``seconds`` are the stage times of the measured render,
-timed warm (after a first render that compiles the kernels).
+timed warm (after a first render that compiles the kernels), its kernels'
+code generation and compilation (``jit``), and the first render's time and
+compilation (``first_render``, ``first_render_jit``).
 """
 
 from __future__ import annotations
@@ -92,7 +94,8 @@ def measure(scene, params: dict, reference, spp: int, seed: int = 1,
     ref = reference.image
     # The render itself, timed warm
     integ = mi.load_dict(params)
-    timed_render(scene, integ, spp, seed)
+    _, first = timed_render(scene, integ, spp, seed)
+    first_jit = integ.stats['jit']
     integ.clear_cache()
     img0, secs = timed_render(scene, integ, spp, seed)
     stats = integ.stats
@@ -119,8 +122,14 @@ def measure(scene, params: dict, reference, spp: int, seed: int = 1,
     noise = reference.noise()
     parts = {'direct': e0 - e1, 'records': e1 - e2, 'edges': e2 - e3,
              'interpolation': e3 - noise, 'reference': noise}
+    jit = stats['jit']
     return Budget(
-        total=e0, parts=parts, seconds={**stats['seconds'], 'render': secs},
+        total=e0, parts=parts, seconds={
+            **stats['seconds'], 'render': secs,
+            # the kernels' code generation and compilation in the measured
+            # render, and the first render in this process (which compiles)
+            'jit': jit['codegen_s'] + jit['backend_s'], 'first_render': first,
+            'first_render_jit': first_jit['codegen_s'] + first_jit['backend_s']},
         steps={'render': e0, 'converged_direct': e1, 'converged_records': e2,
                'edges': e3},
         info={'records': stats['records'], 'radiance_records': stats['radiance_records'],

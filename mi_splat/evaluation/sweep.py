@@ -2,7 +2,10 @@
 
 Every render is timed warm: a first render of each configuration compiles
 its kernels (reported apart as ``compile_seconds``), then the cache is
-cleared and the render is timed again.  Each image is scored against a
+cleared and the render is timed again.  With ``first`` each configuration
+is also rendered once in a new process (``first_seconds``: what a user
+waits for on a first render, the kernels on disk;
+:mod:`mi_splat.evaluation.first`).  Each image is scored against a
 converged ``path`` reference (``max_depth=3``) with relMSE and FLIP; every
 row carries the reference's own noise (``reference_noise``) and the relMSE
 less it (``relmse_net``), on which the equal-error speedups are computed.
@@ -28,8 +31,8 @@ from .metrics import equal_error_time, flip, relmse
 
 BUDGET_PARTS = ('direct', 'records', 'edges', 'interpolation')
 FIELDS = ('method', 'accuracy', 'hemisphere_samples', 'spp', 'emitter_samples', 'seconds',
-          'compile_seconds', 'relmse', 'reference_noise', 'relmse_net', 'flip', 'records',
-          'rays') + tuple(f'budget_{p}' for p in BUDGET_PARTS)
+          'compile_seconds', 'first_seconds', 'relmse', 'reference_noise', 'relmse_net', 'flip',
+          'records', 'rays') + tuple(f'budget_{p}' for p in BUDGET_PARTS)
 
 
 @dataclass
@@ -41,6 +44,7 @@ class SweepConfig:
     path_spp: tuple = (4, 8, 16, 32, 64, 128, 256)
     reference_spp: int = 2048
     budget: bool = False
+    first: bool = False          # each configuration's first render in a new process
 
 
 @dataclass
@@ -126,6 +130,13 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
         result.rows.append(row)
         if keep_images:
             result.images[(method, key)] = img
+    if config.first:
+        # (after the timed renders: the processes compete for the cores)
+        from .first import first_render
+        for row in progress(result.rows, desc='first renders', enabled=show_progress):
+            params = row.get('params')
+            first_render(scene_file, res, row['spp'], params)          # (its kernels on disk)
+            row['first_seconds'] = first_render(scene_file, res, row['spp'], params)['seconds']
     if config.budget:
         # After all timed renders: a budget's rich records and supersampled
         # renders leave memory and caches that slowed the next timed render
@@ -162,6 +173,10 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
     metric = 'relmse_net' if metric == 'relmse' else metric
     ax.plot([r['seconds'] for r in path_rows], [r[metric] for r in path_rows], 'k-o',
             label='path (max_depth=3), spp ' + ','.join(str(r['spp']) for r in path_rows))
+    first = all(r.get('first_seconds') for r in result.rows)
+    if first and path_rows:
+        ax.plot([r['first_seconds'] for r in path_rows], [r[metric] for r in path_rows], 'k:o',
+                mfc='none', label='path, first render in a new process')
     groups = {}
     for r in result.rows:
         if r['method'] == 'radiance_cache_splat':
@@ -169,14 +184,18 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
                               []).append(r)
     for (hs, spp, es), rows in sorted(groups.items()):
         rows = sorted(rows, key=lambda r: -r['accuracy'])
-        ax.plot([r['seconds'] for r in rows], [r[metric] for r in rows], '-s',
-                label=f'splat {hs} rays/record, {spp} spp x {es} light samples')
+        line, = ax.plot([r['seconds'] for r in rows], [r[metric] for r in rows], '-s',
+                        label=f'splat {hs} rays/record, {spp} spp x {es} light samples')
+        if first:
+            ax.plot([r['first_seconds'] for r in rows], [r[metric] for r in rows], ':s',
+                    mfc='none', color=line.get_color(), label='  (first render, new process)')
         for r in rows:
             ax.annotate(f"a={r['accuracy']}", (r['seconds'], r[metric]), fontsize=6,
                         textcoords='offset points', xytext=(3, 3))
     ax.set_xscale('log')
     ax.set_yscale('log')
-    ax.set_xlabel('seconds (warm)')
+    ax.set_xlabel('seconds (warm; dotted: first render in a new process)' if first
+                  else 'seconds (warm)')
     ax.set_ylabel({'relmse_net': 'relMSE less the reference\'s noise',
                    'flip': 'mean FLIP'}[metric])
     ax.set_title(title or 'error against time')
