@@ -30,7 +30,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import hsh
+from . import hsh, jit, soa
 
 NONE = 0xFFFFFFFF   # material index of samples with no cached glossy lobe
 
@@ -67,12 +67,12 @@ def lobe_table(bsdf, order: int, bins: int = BINS, n_theta: int = QUAD_THETA,
     nd = d.shape[0]
     wi = np.stack([np.sqrt(1 - mu * mu), np.zeros_like(mu), mu], -1)   # view direction
     si = dr.zeros(mi.SurfaceInteraction3f, bins * nd)
-    si.wi = mi.Vector3f(np.repeat(wi, nd, axis=0).T.astype(np.float32))
+    si.wi = soa.from_numpy(mi.Vector3f, np.repeat(wi, nd, axis=0).T.astype(np.float32))
     si.uv = mi.Point2f(0.5)
     si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
     si.n = mi.Vector3f(0, 0, 1)
     ctx = mi.BSDFContext(mi.TransportMode.Radiance, GLOSSY)
-    wo = mi.Vector3f(np.tile(d, (bins, 1)).T.astype(np.float32))
+    wo = soa.from_numpy(mi.Vector3f, np.tile(d, (bins, 1)).T.astype(np.float32))
     f = np.array(mi.Color3f(bsdf.eval(ctx, si, wo))).T.reshape(bins, nd, 3).astype(np.float64)
     B = hsh.basis_np(order, d)                               # (nd, n^2)
     ls, ms = lm_cos(order)
@@ -199,17 +199,17 @@ class GlossyMaterials:
         for m in self.traced:
             traced[m.id] = True
             whole[m.id] = m.whole
-        self.lut = mi.UInt32(lut)
-        self.traced_lut = mi.Bool(traced)
-        self.whole_lut = mi.Bool(whole)
+        self.lut = jit.host(mi.UInt32, lut)
+        self.traced_lut = jit.host(mi.Bool, traced)
+        self.whole_lut = jit.host(mi.Bool, whole)
         self.lut_size = size
         if self.cached:
             nq = self.order * (self.order + 1) // 2
             t = np.zeros((len(self.cached), BINS, nq, 3), np.float32)
             for i, m in enumerate(self.cached):
                 t[i, :, :m.table.shape[1]] = m.table
-            self.tables = mi.Float(t.ravel())
-            self.orders = mi.UInt32(np.array([m.order for m in self.cached], np.uint32))
+            self.tables = jit.host(mi.Float, t)
+            self.orders = jit.host(mi.UInt32, np.array([m.order for m in self.cached], np.uint32))
         else:
             self.tables, self.orders = mi.Float(0.0), mi.UInt32(0)
         self._tilt = {}
@@ -224,9 +224,9 @@ class GlossyMaterials:
             n2 = hsh.count(order)
             lo = np.where(np.arange(n2) < t.n_cos, 0, t.n_cos).astype(np.uint32)
             width = np.where(np.arange(n2) < t.n_cos, t.n_cos, n2 - t.n_cos).astype(np.uint32)
-            self._tilt[order] = (t, mi.Float(t.table.astype(np.float32).ravel()),
-                                 mi.UInt32(lo), mi.UInt32(width),
-                                 mi.UInt32(t.perm.astype(np.uint32)))
+            self._tilt[order] = (t, jit.host(mi.Float, t.table.astype(np.float32)),
+                                 jit.host(mi.UInt32, lo), jit.host(mi.UInt32, width),
+                                 jit.host(mi.UInt32, t.perm.astype(np.uint32)))
         return self._tilt[order]
 
     @staticmethod

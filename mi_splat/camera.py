@@ -65,6 +65,9 @@ class Camera:
         """The camera of ``sensor`` as it is now (its numbers computed again
         when its film or projection changed: a new film size, ``mi.traverse``
         edits), one per render (:class:`mi_splat.jit.Frame`)."""
+        cache = jit.frame_cache()
+        if cache is not None and ('camera', id(sensor)) in cache:
+            return cache[('camera', id(sensor))]          # (a render's sensor is fixed)
         film = sensor.film()
         # (the numbers depend on these alone: no sensor is kept)
         key = (tuple(film.size()), tuple(film.crop_size()), tuple(film.crop_offset()),
@@ -77,9 +80,6 @@ class Camera:
                          if k in ('x_fov', 'near_clip', 'far_clip', 'principal_point_offset_x',
                                   'principal_point_offset_y', 'aperture_radius',
                                   'focus_distance'))
-        cache = jit.frame_cache()
-        if cache is not None and key in cache:
-            return cache[key]
         numbers = _NUMBERS.get(key)
         if numbers is None:
             numbers = _NUMBERS[key] = _numbers(sensor)
@@ -87,7 +87,7 @@ class Camera:
                 _NUMBERS.pop(next(iter(_NUMBERS)))
         cam = Camera(sensor, numbers)
         if cache is not None:
-            cache[key] = cam
+            cache[('camera', id(sensor))] = cam
         return cam
 
     # ------------------------------------------------------------------
@@ -122,8 +122,16 @@ class Camera:
         window (``sample_direction``'s ``uv`` at the aperture's centre), and
         whether each lies in front of the near plane (the projection
         mirrors points behind the camera instead of rejecting them)."""
-        s = self.sensor
+        return self.projector()(p)
+
+    def projector(self):
+        """:meth:`project` as a function, its inputs made once (for
+        projecting several sets of points in one kernel)."""
         c = self._inputs()
+        return lambda p: self._project(p, c)
+
+    def _project(self, p, c):
+        s = self.sensor
         T = s.world_transform()
         local = T.inverse() @ p
         in_front = local.z > c['near']

@@ -112,8 +112,8 @@ class Output:
         and the pixel's direct light once per pixel; one kernel."""
         d = grid.dev
         i = dr.arange(mi.UInt32, grid.count)
-        pixel = i // d.spp
-        first = (i - pixel * d.spp) == 0
+        pixel, s = d.by_spp.divmod(i)
+        first = s == 0
         x, y = grid.pixel_of(i)
         out = ((y + v.row0) * v.width + x) * v.C
         inv = dr.rcp(mi.Float(d.spp))

@@ -335,8 +335,8 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     # each ray of a refined pixel weighs 1 / F, so that the filter's weighted
     # mean does not lean towards refined pixels
     n = pixels * spp * D
-    w = dr.select(dr.gather(mi.Bool, noisy, dr.arange(mi.UInt32, n) // v.n), 1.0 / REFINE_FACTOR,
-                  1.0)
+    w = dr.select(dr.gather(mi.Bool, noisy, jit.Divisor(spp * D).div(dr.arange(mi.UInt32, n))),
+                  1.0 / REFINE_FACTOR, 1.0)
     w_more = dr.full(mi.Float, 1.0 / REFINE_FACTOR, dr.width(more_store.L.x))
     rays = tuple(concat([a, b]) for a, b in ((store.L, more_store.L),
                                              (store.pos, more_store.pos), (w, w_more)))
@@ -362,7 +362,7 @@ def _sample_strata(grid, seed, per_sample):
     lane = dr.arange(mi.UInt32, grid.count * per_sample)
     if grid.first:
         lane += grid.dev.first * per_sample
-    return PixelStrata(lane, grid.dev.spp * per_sample, _seed_of(seed))
+    return PixelStrata(lane, grid.spp * per_sample, _seed_of(seed))
 
 
 def _invalid(L) -> mi.Bool:
@@ -391,7 +391,7 @@ def _pixel_rays(scene, sensor, grid, est, pixels, first, count, store, counters)
     lane = dr.arange(mi.UInt32, dr.width(pixels))
     pixel = dr.gather(mi.UInt32, pixels, lane)
     base = lane * store.stride if store is not None else None
-    qg = pixel + grid.dev.first // grid.dev.spp          # the pixel in the whole film
+    qg = pixel + jit.one(mi.UInt32, grid.first // grid.spp)     # the pixel in the whole film
     sample = pixel * grid.dev.spp                        # (its first sample: its position)
     # (a frozen dataclass read in a symbolic loop would be taken for loop state)
     hidden = jit.Hidden(grid)

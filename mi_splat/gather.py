@@ -26,6 +26,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from . import jit
 from .records import RecordSet
 from .splat import Weighting, contributes, extrapolate, record_weight, sector_test
 
@@ -73,7 +74,7 @@ class RecordGrid:
         level = dr.gather(mi.UInt32, mi.UInt32(lvl), rec)
         h = h0 * dr.power(2.0, mi.Float(level))
         p = dr.gather(mi.Point3f, records.p, rec)
-        rr = dr.gather(mi.Float, mi.Float(np.nan_to_num(r, nan=-1.0).astype(np.float32)), rec)
+        rr = dr.gather(mi.Float, jit.host(mi.Float, np.nan_to_num(r, nan=-1.0).astype(np.float32)), rec)
         ok = rr > 0
         cells = []
         for a in range(3):

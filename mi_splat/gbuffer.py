@@ -8,7 +8,6 @@ the data the splatting needs at every visible point (paper, Fig. 3).
 from __future__ import annotations
 
 import dataclasses
-import functools
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -59,8 +58,10 @@ class SampleGrid:
                        cy=self.crop_offset[1], sx=1.0 / self.crop_size[0],
                        sy=1.0 / self.crop_size[1])
         out = {k: v for k, v in {**vars(u), **vars(f)}.items() if not k.startswith('_')}
-        for k in ('width', 'height', 'spp'):      # (divisors: see jit.divisor)
+        for k in ('width', 'height', 'spp'):      # (divisors: 0 in padding lanes kills the process, SIGFPE)
             out[k] = dr.maximum(out[k], 1)
+        # (and as exact multiply-high divisors: jit.Divisor)
+        out['by_spp'], out['by_width'] = jit.Divisor(self.spp), jit.Divisor(self.width)
         return SimpleNamespace(**out)
 
     @staticmethod
@@ -111,9 +112,9 @@ class SampleGrid:
     def pixel_of(self, index):
         """Grid pixel (x, y) of sample ``index``, as unsigned integers."""
         d = self.dev
-        q = index // d.spp
-        y = q // d.width
-        return q - y * d.width, y
+        q = d.by_spp.div(index)
+        y, x = d.by_width.divmod(q)
+        return x, y
 
 
 class GBuffer(SoA):

@@ -155,13 +155,11 @@ def trace(scene, routing, points, settings, seed, jitter, path_integrator, unifo
     (``hemisphere_samples`` compiles nothing new)."""
     M, N = settings.strat.M, settings.strat.N
     K = len(points)
-    nv = jit.values(mi.UInt32, M=M, N=N, S=M * N)
-    Md, Nd, S = dr.maximum(nv.M, 1), dr.maximum(nv.N, 1), dr.maximum(nv.S, 1)
+    nv = jit.values(mi.UInt32, M=M, N=N)
+    Md, Nd = dr.maximum(nv.M, 1), dr.maximum(nv.N, 1)
     lane = dr.arange(mi.UInt32, K * M * N)
-    rec = lane // S
-    cell = lane - rec * S
-    j = cell // Nd
-    k = cell - j * Nd
+    rec, cell = jit.Divisor(M * N).divmod(lane)
+    j, k = jit.Divisor(N).divmod(cell)
     at = points.take(rec)
     frame = mi.Frame3f(at.n)
     it = dr.zeros(mi.Interaction3f, K * M * N)

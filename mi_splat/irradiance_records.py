@@ -223,6 +223,7 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
     rec = dr.arange(mi.UInt32, K)
     nv = jit.values(mi.UInt32, M=M_host, N=N_host, low=M_host // 2, seen=_seen_rings(M_host))
     M, N = dr.maximum(nv.M, 1), dr.maximum(nv.N, 1)
+    by_n = jit.Hidden(jit.Divisor(N_host))      # (not loop state)
     Mf, Nf = mi.Float(M), mi.Float(N)
     S = M * N
     frame = mi.Frame3f(points.n)
@@ -313,14 +314,14 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
             if by_columns:
                 # columns of sector k SECTORS / N: written after its last
                 sector_sum += c_inv_rp_low
-                s_k = k * SECTORS // N
-                last = (k + 1 == N) | ((k + 1) * SECTORS // N != s_k)
+                s_k = by_n.value.div(k * SECTORS)
+                last = (k + 1 == N) | (by_n.value.div((k + 1) * SECTORS) != s_k)
                 dr.scatter(near, sector_bound * _soft_nearest(sector_sum),
                            rec * SECTORS + s_k, last)
                 sector_sum = dr.select(last, 0.0, sector_sum)
             else:
                 # sectors i whose centre lies in column k: (2 i + 1) N // (2 SECTORS) == k
-                while (sector < SECTORS) & ((2 * sector + 1) * N // (2 * SECTORS) == k):
+                while (sector < SECTORS) & (((2 * sector + 1) * N) // (2 * SECTORS) == k):
                     dr.scatter(near, sector_bound * _soft_nearest(c_inv_rp_low),
                                rec * SECTORS + sector)
                     sector += 1

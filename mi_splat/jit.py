@@ -3,11 +3,8 @@ the device, and the kernel log behind ``stats['jit']``.
 
 A Python ``int`` or ``float`` in Dr.Jit arithmetic becomes a literal in the
 kernel's source, so a new film size, spp, seed, accuracy or pass index would
-compile new kernels.  :func:`values` puts a render's scalars into one array
-(a host copy: no kernel launch) that kernels read through an opaque index,
-so the kernels stay the same whatever the values.  (A gather at a literal
-index is read on the host and folded into a literal again; ``dr.opaque``
-costs a launch per value.)
+compile new kernels.  :func:`values` makes a render's scalars width-1
+arrays of host memory (no kernel launch), which kernels read as inputs, so the kernels stay the same whatever the values.
 
 :class:`Counters` are summed by atomics inside the kernels that produce
 them (rays cast, records clamped, invalid samples) and read once, at the
@@ -28,42 +25,46 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-_ZERO = {}          # variant -> opaque UInt32 zero (one launch per process)
 _READS = [0]        # host reads so far (read, compress)
-_FRAMES = []        # the arrays of values() made during each open Frame
+_FRAMES = []        # per open Frame: the arrays of values(), frame_cache()
 
 
-def zero() -> mi.UInt32:
-    """An opaque UInt32 0: the index through which kernels read
-    :func:`values` (made once per process and variant)."""
-    key = mi.variant()
-    z = _ZERO.get(key)
-    if z is None:
-        z = _ZERO[key] = dr.opaque(mi.UInt32, 0)
-    return z
+def host(kind, a) -> object:
+    """A flat Dr.Jit array of type ``kind`` holding NumPy array ``a``, whose
+    memory it maps (no copy, no launch) from a 64-byte aligned copy.  The
+    LLVM backend reads mapped memory with the alignment of its address,
+    which NumPy leaves to chance: an array of another alignment would make
+    another kernel (measured: one kernel compiled anew in a warm render in
+    every few)."""
+    a = np.asarray(a)
+    buf = np.empty(a.size * a.itemsize + 64, np.uint8)
+    off = -buf.ctypes.data % 64
+    out = buf[off:off + a.size * a.itemsize].view(a.dtype)
+    out[...] = a.ravel()
+    return kind(out)
 
 
 def values(kind, **named) -> SimpleNamespace:
-    """``named`` scalars of type ``kind`` (``mi.UInt32``, ``mi.Float``) as
-    kernel inputs: one array on the device (copied from the host), each
-    value a gather of it at an opaque index.  The result's attributes are
-    width-1 Dr.Jit values that broadcast in any kernel.
+    """``named`` scalars of type ``kind`` (``mi.UInt32``, ``mi.Float``,
+    ``mi.Int32``) as kernel inputs: each a width-1 array of host memory
+    (:func:`host`: no launch), which a kernel loads once per SIMD packet and
+    broadcasts, whatever its value.  (A gather from one array of them at an
+    opaque index would cost a vector gather per value per packet, a tenth
+    of a small kernel's time; ``dr.opaque`` a launch per value.)
 
-    During a render (:class:`Frame`) the array is kept until the render
-    ends, when no kernel can still read it (the LLVM backend queues the
-    free of an array that a running kernel may read as a task of its
-    own).  Arrays are not shared between renders: a kernel's inputs are
-    ordered by when they were made, so an array kept from an earlier
-    render would give the kernels of the next another order, and another
-    compilation."""
+    Made at each call, so that a kernel's inputs are the same whatever the
+    values (two equal values are still two inputs).  During a render
+    (:class:`Frame`) they are kept until it ends, when no kernel can still
+    read them: the LLVM backend queues the free of an array that a running
+    kernel may read as a task of its own."""
     dtype = {mi.UInt32: np.uint32, mi.Float: np.float32, mi.Int32: np.int32}[kind]
-    vals = [dtype(v).item() for v in named.values()]
-    # (at least two entries: a width-1 array would be a literal itself)
-    arr = kind(np.array(vals + [0] * max(0, 2 - len(vals)), dtype))
-    if _FRAMES:
-        _FRAMES[-1][0].append(arr)
-    z = zero()
-    return SimpleNamespace(**{k: dr.gather(kind, arr, z + i) for i, k in enumerate(named)})
+    keep = _FRAMES[-1][0] if _FRAMES else None
+    out = {}
+    for name, v in named.items():
+        out[name] = host(kind, np.array([v], dtype))
+        if keep is not None:
+            keep.append(out[name])
+    return SimpleNamespace(**out)
 
 
 def frame_cache():
@@ -76,8 +77,7 @@ class Frame:
     it live until it ends (after the device is synchronised)."""
 
     def __enter__(self):
-        zero()                      # (before anything else the render makes)
-        _FRAMES.append(([], {}))
+        _FRAMES.append(([], {}))    # (values' arrays, frame_cache())
         return self
 
     def __exit__(self, *exc):
@@ -91,24 +91,35 @@ def one(kind, value):
     return values(kind, v=value).v
 
 
-def divisor(value) -> mi.UInt32:
-    """A positive UInt32 kernel input that integer division may use: masked
-    and padding lanes read 0 from a gather, and an integer division by 0
-    kills the process (SIGFPE), so the value is kept at 1 or more there."""
-    return dr.maximum(one(mi.UInt32, value), 1)
+class Divisor:
+    """Integer division by a positive number known on the host, as kernel
+    inputs.  A vector integer division by a kernel input is scalarised on
+    x86 (sixteen divisions per SIMD packet: 7x the time of a division by a
+    literal, measured); this is a multiply-high, a shift and one
+    correction: with s = floor(log2 d) and m = min(floor(2^(32 + s) / d),
+    2^32 - 1), floor(n / d) is q = mulhi(n, m) >> s or q + 1, for every
+    32-bit n (tests/test_plugin.py checks it against NumPy)."""
 
+    def __init__(self, d: int):
+        d = int(d)
+        if not 1 <= d < 1 << 32:
+            raise ValueError(f'jit.Divisor: {d} is not a positive 32-bit number')
+        s = d.bit_length() - 1
+        self.host = d
+        v = values(mi.UInt32, d=d, m=min((1 << (32 + s)) // d, (1 << 32) - 1), s=s)
+        self.d, self._m, self._s = v.d, v.m, v.s
 
-HOST_ZEROS = 1 << 20     # arrays up to this size are zeroed on the host (see zeros)
+    def div(self, n):
+        """``n // d``."""
+        return self.divmod(n)[0]
 
-
-def zeros(kind, size: int):
-    """A zero-filled array of ``size`` entries of ``kind`` (a flat type):
-    copied from the host up to :data:`HOST_ZEROS` entries (no kernel
-    launch), filled on the device above (a memset launch, no host copy)."""
-    if size <= HOST_ZEROS:
-        dtype = {mi.Float: np.float32, mi.UInt32: np.uint32, mi.UInt64: np.uint64}[kind]
-        return kind(np.zeros(size, dtype))
-    return dr.zeros(kind, size)
+    def divmod(self, n):
+        """``(n // d, n % d)``."""
+        n = mi.UInt32(n)
+        q = dr.mul_hi(n, self._m) >> self._s
+        r = n - q * self.d
+        more = r >= self.d
+        return dr.select(more, q + 1, q), dr.select(more, r - self.d, r)
 
 
 def read(x) -> np.ndarray:
@@ -151,7 +162,8 @@ class Counters:
     CAPACITY = 64
 
     def __init__(self):
-        self.array = zeros(mi.UInt64, self.CAPACITY)
+        # (a host copy: no launch; it is only scattered into and read)
+        self.array = host(mi.UInt64, np.zeros(self.CAPACITY, np.uint64))
 
     @classmethod
     def slot(cls, name: str) -> int:

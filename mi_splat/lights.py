@@ -82,12 +82,13 @@ class EmitterSet:
         self.environment, self.surface = environment, surface
         if not self.members:
             return
-        # (at least two entries: a single pointer is a literal, and Dr.Jit
-        # compiles a call through it as a direct "callable" whose name can
-        # clash with an indirect callable's of the same kernel: LLVM then
-        # rejects the module, "invalid redefinition of function"; see
-        # docs/engineering-notes.md)
-        self.ptrs = mi.EmitterPtr(self.members * (2 if len(self.members) == 1 else 1))
+        # (one member is called directly, its code inlined in the kernel: a
+        # call through a one-wide pointer array would be a *direct callable*,
+        # whose name can clash with an indirect callable's of the same kernel
+        # (LLVM then rejects the module, "invalid redefinition of function";
+        # docs/engineering-notes.md), and a two-wide one an indirect call that
+        # costs the record rays a third of their time)
+        self.ptrs = mi.EmitterPtr(self.members) if len(self.members) > 1 else None
         weights = [float(e.sampling_weight()) for e in self.members]
         self.total_weight = sum(weights)
         self.distr = mi.DiscreteDistribution(mi.Float(weights))
@@ -129,7 +130,8 @@ class EmitterSet:
         Returns the direction sample (``pdf`` including the selection) and
         the emitted radiance over that pdf, zero where occluded."""
         index, ux, pmf = self.distr.sample_reuse_pmf(u.x, active)
-        emitter = dr.gather(mi.EmitterPtr, self.ptrs, index, active)
+        emitter = self.members[0] if self.ptrs is None else \
+            dr.gather(mi.EmitterPtr, self.ptrs, index, active)
         ds, weight = emitter.sample_direction(si, mi.Point2f(ux, u.y), active)
         ok = active & (ds.pdf != 0)
         infinite = mi.has_flag(emitter.flags(), mi.EmitterFlags.Infinite)

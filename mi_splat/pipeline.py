@@ -130,6 +130,9 @@ class KindRun:
         # the samples whose coverage placement seeks ('sample': every one;
         # 'pixel': each pixel's first, and those across a silhouette from it)
         self.seek = self.valid & _coverage_samples(target.gb, target.grid, settings.coverage)
+        # (stored by the first kernel that reads it, the first pass's pick:
+        # recomputed, its gathers cost each pass's pick two thirds of its time)
+        dr.schedule(self.seek)
         self.max_new = max(0, settings.max_records - self.cached)
         self.neighbour_clamp = settings.neighbour_clamp and kind.name == 'irradiance'
         self.work = {}
@@ -158,7 +161,10 @@ class KindRun:
                 self.work[key] = self.work.get(key, 0) + value
 
     def uncovered(self) -> mi.Bool:
-        return self.kind.weighting.uncovered(self.buffer, self.seek)
+        # (a sample once covered stays so: each pass tests only the samples
+        # the last left uncovered, whose mask its pick stored)
+        self.seek = self.kind.weighting.uncovered(self.buffer, self.seek)
+        return self.seek
 
     def add(self, points, pass_index: int):
         """Compute records at ``points`` and splat them: ``(records, rays)``.
@@ -303,7 +309,7 @@ def strata(grid, seed, per_sample, index=None):
     lane = dr.arange(mi.UInt32, grid.count * per_sample) if index is None else mi.UInt32(index)
     if grid.first:
         lane += grid.dev.first * per_sample
-    return PixelStrata(lane, grid.dev.spp * per_sample, direct._seed_of(seed))
+    return PixelStrata(lane, grid.spp * per_sample, direct._seed_of(seed))
 
 
 def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
@@ -316,7 +322,7 @@ def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
     if coverage == 'sample' or grid.spp == 1:
         return mi.Bool(True)
     i = dr.arange(mi.UInt32, grid.count)
-    first = (i // grid.dev.spp) * grid.dev.spp
+    first = grid.dev.by_spp.div(i) * grid.dev.spp
     v0 = dr.gather(mi.Bool, gb.valid, first)
     p0 = dr.gather(mi.Point3f, gb.p, first)
     n0 = dr.gather(mi.Vector3f, gb.n, first)
@@ -347,7 +353,7 @@ def _place(settings, gb, grid, runs, timer, budget=None, points=None):
 def _direct_rays_per_sample(settings, grid, routing) -> int:
     """``direct_supersampling`` at this render's spp and lights."""
     return params.direct_rays_per_sample(settings.direct_supersampling, grid.spp,
-                                         bool(routing.sampled))
+                                         bool(routing.sampled), grid.crop_size)
 
 
 def _direct(ctx, settings, sensor, grid, seed, counters) -> direct.ImageDirect:

@@ -135,13 +135,21 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
                     st.done = True          # (its uncovered samples: those of its last pick)
                     continue
                 active.append((i, kind, st, allowed))
-            picked = picker.pick([(i, kind.uncovered()) for i, kind, _, _ in active],
-                                 max(1, int(cell)), passes)
-            for (i, kind, st, allowed), chosen in zip(active, picked):
+            # (the uncovered samples are counted where the floor's rule reads
+            # them, at a pass that may be a kind's last, and with a budget,
+            # which one kind's picks can exhaust for all: an atomic count of
+            # every uncovered sample into one entry costs the pick a third)
+            count = floor_left is not None or (1.0 < floor and cell <= floor) \
+                or passes == max_passes - 1 or budget is not None
+            offers = [(i, kind.uncovered()) for i, kind, _, _ in active]
+            picked = picker.pick(offers, max(1, int(cell)), passes, count)
+            for (i, kind, st, allowed), (_, mask), chosen in zip(active, offers, picked):
                 st.left = None              # (counted on the device)
                 if dr.width(chosen) == 0:
                     st.left, st.done = 0, True
                     continue
+                if dr.width(chosen) >= allowed and not count:
+                    picker.count(i, passes, mask)   # (its last pass)
                 if dr.width(chosen) > allowed:
                     chosen = subset(chosen, allowed, passes)
                 spent += dr.width(chosen)
@@ -172,25 +180,72 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
             for kind, st in zip(kinds, state)]
 
 
+class _Cells:
+    """A pass's cells of ``c`` x ``c`` pixels: a sample's pixel, cell,
+    priority and table key (the numbers are kernel inputs)."""
+
+    def __init__(self, grid, v, by_c):
+        self.grid, self.v, self.by_c = grid, v, by_c
+
+    def of(self, idx):
+        x, y = self.grid.pixel_of(idx)
+        cx, cy = self.by_c.div(x), self.by_c.div(y)
+        prio = idx * PRIORITY_MUL + self.v.salt                  # unique per sample
+        key = (mi.UInt64(self.v.epoch) << 32) | mi.UInt64(~prio)
+        return x, y, cx, cy, cy * self.v.ncx + cx, prio, key
+
+
 @dr.syntax
-def _alone(keep, table, cell, cells, epoch, prio, salt, pos, c2, grid):
-    """``keep`` where no pick in a neighbouring cell is closer than the cell
-    size and of lower priority.  (Under a symbolic condition: SIMD packets
-    without a cell's pick, most of them, skip the eight lookups.)"""
-    icx, icy, incx, incy = cells
-    if keep:
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                if dx != 0 or dy != 0:
-                    ok = keep & (icx + dx >= 0) & (icx + dx < incx) \
-                        & (icy + dy >= 0) & (icy + dy < incy)
-                    other = dr.gather(mi.UInt64, table,
-                                      mi.UInt32(mi.Int32(cell) + dy * incx + dx), ok)
-                    ok &= mi.UInt32(other >> 32) == epoch            # a pick there in this pass
-                    other_prio = ~mi.UInt32(other & 0xFFFFFFFF)
-                    ox, oy = grid.value.pixel_of((other_prio - salt) * PRIORITY_INV)
-                    close = dr.squared_norm(mi.Point2f(mi.Float(ox), mi.Float(oy)) - pos) < c2
-                    keep &= ~(ok & (other_prio < prio) & close)
+def _offer(idx, masks, tables, counts, slots, cells):
+    """Kernel one: every uncovered sample offers itself to its cell (an
+    atomic maximum of its key) and, where the pass counts them, is counted.
+    (Under a symbolic condition: SIMD packets with no uncovered sample do
+    nothing.)"""
+    any_mask = mi.Bool(False)
+    for mask in masks:
+        any_mask |= mask
+    if any_mask:
+        c = cells.value
+        _, _, _, _, cell, _, key = c.of(idx)
+        for mask, table, slot in zip(masks, tables, slots):
+            # (only a key above the cell's entry as read goes to the atomic:
+            # in a random order few do, and an atomic per sample costs the
+            # pass most of its time)
+            above = mask & (key > dr.gather(mi.UInt64, table, cell, mask))
+            dr.scatter_reduce(dr.ReduceOp.Max, table, key, cell, above,
+                              mode=dr.ReduceMode.Local)
+            dr.scatter_reduce(dr.ReduceOp.Add, counts, mi.UInt32(1), slot,
+                              mask & (c.v.count != 0), mode=dr.ReduceMode.Local)
+
+
+@dr.syntax
+def _kept(idx, mask, table, cells):
+    """Kernel two: the samples that won their cell and that no pick in a
+    neighbouring cell, closer than the cell size and of lower priority,
+    overrules.  (Under symbolic conditions: SIMD packets without an
+    uncovered sample, or without a cell's pick, skip the lookups.)"""
+    keep = mi.Bool(False)
+    if mask:
+        c = cells.value
+        x, y, cx, cy, cell, prio, key = c.of(idx)
+        keep = mask & (dr.gather(mi.UInt64, table, cell, mask) == key)   # the cell's pick
+        if keep:
+            icx, icy = mi.Int32(cx), mi.Int32(cy)
+            incx, incy = mi.Int32(c.v.ncx), mi.Int32(c.v.ncy)
+            pos = mi.Point2f(mi.Float(x), mi.Float(y))
+            c2 = mi.Float(c.v.c * c.v.c)
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    if dx != 0 or dy != 0:
+                        ok = keep & (icx + dx >= 0) & (icx + dx < incx) \
+                            & (icy + dy >= 0) & (icy + dy < incy)
+                        other = dr.gather(mi.UInt64, table,
+                                          mi.UInt32(mi.Int32(cell) + dy * incx + dx), ok)
+                        ok &= mi.UInt32(other >> 32) == c.v.epoch   # a pick there in this pass
+                        other_prio = ~mi.UInt32(other & 0xFFFFFFFF)
+                        ox, oy = c.grid.pixel_of((other_prio - c.v.salt) * PRIORITY_INV)
+                        close = dr.squared_norm(mi.Point2f(mi.Float(ox), mi.Float(oy)) - pos) < c2
+                        keep &= ~(ok & (other_prio < prio) & close)
     return keep
 
 
@@ -200,7 +255,7 @@ def subset(chosen, n: int, pass_index: int):
     idx = jit.read(chosen).astype(np.uint64)
     prio = (idx * PRIORITY_MUL + pass_index * 0x9E3779B9 + 12345) % (1 << 32)
     keep = np.sort(np.argsort(prio, kind='stable')[:n])
-    return mi.UInt32(idx[keep].astype(np.uint32))
+    return jit.host(mi.UInt32, idx[keep].astype(np.uint32))
 
 
 class _Picker:
@@ -217,51 +272,43 @@ class _Picker:
     older entries read as empty: the table is cleared once, not per pass.
     A winner's sample follows from its priority (``PRIORITY_MUL`` is
     invertible modulo 2^32), so no cell stores its position.  Uncovered
-    samples are counted per pass and kind on the device (:meth:`left`)."""
+    samples are counted per pass and kind on the device where a pass asks
+    (:meth:`left`)."""
 
     def __init__(self, grid: SampleGrid, kinds: int, max_passes: int):
         self.grid, self.kinds = grid, kinds
         cells = grid.width * grid.height
-        self.tables = [mi.UInt64(np.zeros(cells, np.uint64)) for _ in range(kinds)]
-        self.counts = mi.UInt32(np.zeros((max_passes + 1) * max(kinds, 1), np.uint32))
+        self.tables = [jit.host(mi.UInt64, np.zeros(cells, np.uint64)) for _ in range(kinds)]
+        self.counts = jit.host(mi.UInt32, np.zeros((max_passes + 1) * max(kinds, 1), np.uint32))
         self.last = {}          # kind -> the last pass it picked in
 
-    def pick(self, uncovered: list, c: int, pass_index: int) -> list:
+    def pick(self, uncovered: list, c: int, pass_index: int, count: bool = True) -> list:
         """``[(kind index, uncovered mask), ...]`` -> the chosen samples of
-        each, in sample order."""
+        each, in sample order; ``count``: count the uncovered samples."""
         if not uncovered:
             return []
         grid = self.grid
         v = jit.values(mi.UInt32, c=c, salt=(pass_index * 0x9E3779B9) & 0xFFFFFFFF,
-                       epoch=pass_index + 1, slot=pass_index * self.kinds)
-        c_u = dr.maximum(v.c, 1)
-        ncx = (grid.dev.width + c_u - 1) // c_u
-        ncy = (grid.dev.height + c_u - 1) // c_u
+                       epoch=pass_index + 1, slot=pass_index * self.kinds, count=int(count),
+                       ncx=(grid.width + c - 1) // c, ncy=(grid.height + c - 1) // c)
+        cells = _Cells(grid, v, jit.Divisor(c))
         idx = dr.arange(mi.UInt32, grid.count)
-        x, y = grid.pixel_of(idx)
-        cx, cy = x // c_u, y // c_u
-        cell = cy * ncx + cx
-        prio = idx * PRIORITY_MUL + v.salt                       # unique per sample
-        key = (mi.UInt64(v.epoch) << 32) | mi.UInt64(~prio)
         for i, mask in uncovered:
-            dr.scatter_reduce(dr.ReduceOp.Max, self.tables[i], key, cell, mask,
-                              mode=dr.ReduceMode.Local)
-            dr.scatter_reduce(dr.ReduceOp.Add, self.counts, mi.UInt32(1), v.slot + i, mask,
-                              mode=dr.ReduceMode.Local)
             self.last[i] = pass_index
-        dr.eval(*[self.tables[i] for i, _ in uncovered])            # (one kernel)
-
-        pos = mi.Point2f(mi.Float(x), mi.Float(y))
-        c2 = mi.Float(c_u * c_u)
-        cells = (mi.Int32(cx), mi.Int32(cy), mi.Int32(ncx), mi.Int32(ncy))
-        keeps = []
-        for i, mask in uncovered:
-            table = self.tables[i]
-            keep = mask & (dr.gather(mi.UInt64, table, cell, mask) == key)   # the cell's pick
-            keeps.append(_alone(keep, table, cell, cells, v.epoch, prio, v.salt, pos, c2,
-                                jit.Hidden(grid)))
+        _offer(idx, [m for _, m in uncovered], [self.tables[i] for i, _ in uncovered],
+               self.counts, [v.slot + i for i, _ in uncovered], jit.Hidden(cells))
+        # (one kernel; it stores the masks too, which the second reads: the
+        # uncovered test reads each sample's splat sums, four times a mask's bytes)
+        dr.eval(*[self.tables[i] for i, _ in uncovered], *[m for _, m in uncovered])
+        keeps = [_kept(idx, mask, self.tables[i], jit.Hidden(cells)) for i, mask in uncovered]
         dr.eval(*keeps)                                              # (one kernel)
         return [jit.compress(keep) for keep in keeps]
+
+    def count(self, i: int, pass_index: int, mask):
+        """Count kind ``i``'s uncovered samples ``mask`` at the pick of
+        ``pass_index``, which did not count them."""
+        dr.scatter_reduce(dr.ReduceOp.Add, self.counts, dr.count(mask),
+                          jit.one(mi.UInt32, pass_index * self.kinds + i))
 
     def lefts(self) -> np.ndarray:
         """The uncovered samples at each pass's pick, (pass, kind): a host read."""

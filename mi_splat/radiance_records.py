@@ -118,7 +118,7 @@ def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, pat
     # Harmonic-mean distance, clamped in screen space
     inv_r = np.sum(1.0 / rn.reshape(K, S), axis=1)
     R = np.where(inv_r > 0, S / np.where(inv_r > 0, inv_r, 1.0), np.inf)
-    R_k = mi.Float(R.astype(np.float32))
+    R_k = jit.host(mi.Float, R.astype(np.float32))
     if counters is not None and points.R is None:
         lo, hi = radius_bounds(points, settings, accuracy)
         counters.add(f'{tag}_clamped_min', 1, R_k <= lo * 1.0001)
@@ -131,8 +131,8 @@ def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, pat
     scale = np.where(g0 > lam0, lam0 / np.maximum(g0, 1e-30), 1.0)[..., None]
     grad_s, grad_t = grad_s * scale, grad_t * scale
 
-    flat = lambda a: mi.Float(np.ascontiguousarray(a.transpose(0, 2, 1), np.float32).ravel())  # noqa: E731
+    flat = lambda a: jit.host(mi.Float, np.ascontiguousarray(a.transpose(0, 2, 1), np.float32))  # noqa: E731
     records = RadianceRecordSet(order=order, p=mi.Point3f(points.p), n=mi.Vector3f(points.n),
-                                R=mi.Float(R.astype(np.float32)), L=flat(lam),
+                                R=jit.host(mi.Float, R.astype(np.float32)), L=flat(lam),
                                 grad_s=flat(grad_s), grad_t=flat(grad_t)).eval()
     return records, rays

@@ -93,8 +93,7 @@ def _pairs(records, gb, grid, accuracy, offsets, box, start, n):
     q = dr.arange(mi.UInt32, n) + jit.one(mi.UInt32, start)
     rec = find_owner(offsets, K, q)
     local = q - dr.gather(mi.UInt32, offsets, rec)
-    pixel = local // spp
-    s_in = local - pixel * spp
+    pixel, s_in = grid.dev.by_spp.divmod(local)
     width = mi.UInt32(dr.maximum(dr.gather(mi.Int32, bw, rec), 1))   # (>= 1 in padding lanes)
     row = pixel // width
     px = mi.UInt32(dr.gather(mi.Int32, x0, rec)) + (pixel - row * width)

@@ -26,14 +26,26 @@ from . import hsh, lights
 MIN_RADIUS_AT_1000 = 8.0
 
 
-def direct_rays_per_sample(value, spp: int, sampled: bool) -> int:
-    """The ``direct_supersampling`` of a render at ``spp``: the number
-    itself, or for ``'auto'`` round(8 / sqrt(spp)) within [1, 8] where an
-    emitter is ``sampled`` (its light is noisy), within [1, 4] where none
-    is (the direct light is exact: only its edges need rays)."""
+def direct_rays_per_sample(value, spp: int, sampled: bool, film_size=(256, 256)) -> int:
+    """The ``direct_supersampling`` of a render at ``spp`` on a film of
+    ``film_size`` (width, height): the number itself, or for ``'auto'``
+    round(8 sqrt(256 / (side spp))), side = sqrt(width height), within
+    [1, 8] where an emitter is ``sampled`` (its light is noisy), within
+    [1, 4] where none is (the direct light is exact: only its edges need
+    rays).
+
+    Splitting: a sample's direct rays are worth their cost while the rest of
+    the sample (its G-buffer ray, its share of the records, the splat)
+    costs more, and the best count goes as the square root of that cost.
+    A sample's share of the records falls as 1 / spp and, as the records
+    are few per pixel, as about 1 / side.  The 8 at 256^2 and 1 spp, and
+    the halving from 256^2 to 1024^2, are measured (docs/measurements.md,
+    "Direct rays per sample")."""
     if value != 'auto':
         return int(value)
-    return int(min(8 if sampled else 4, max(1, round(8.0 / math.sqrt(max(spp, 1))))))
+    side = math.sqrt(max(1.0, float(film_size[0]) * float(film_size[1])))
+    d = 8.0 * math.sqrt(256.0 / (side * max(spp, 1)))
+    return int(min(8 if sampled else 4, max(1, round(d))))
 
 
 def min_radius_pixels(value, film_size) -> float:
@@ -230,11 +242,13 @@ PARAMETERS = (
         "Camera rays per pixel sample for the visible emission and the direct light: the "
         "direct light, where an image's contrast is (shadow edges, lights seen "
         "directly), anti-aliases on that many times more samples than the cached light, "
-        "which is smooth, needs. ``'auto'``: round(8 / sqrt(spp)), at most 8 where an "
-        "emitter is sampled (area lights: their light is noisy) and 4 where every "
-        "emitter is exact or cached (8, 4, 2 rays at 1, 4, 16 spp with an area light; "
-        "4, 4, 2 without): the best time x error of the chart at 1, 4 and 16 spp "
-        "(docs/measurements.md); ``stats['direct_supersampling']`` says which.")),
+        "which is smooth, needs. ``'auto'``: round(8 sqrt(256 / (side spp))) for a "
+        "film of side sqrt(width height), at most 8 where an emitter is sampled (area "
+        "lights: their light is noisy) and 4 where every emitter is exact or cached (with "
+        "an area light: 8, 4, 2 rays at 1, 4, 16 spp at 256^2; 4, 2 at 1, 4 spp at "
+        "1024^2): the best time x error of the charts at 256^2, 512^2 and 1024^2 "
+        "(docs/measurements.md, \"Direct rays per sample\"); ``stats['direct_supersampling']`` "
+        "says which.")),
     Param('direct_refine', float, 2e-3, lo=0.0, doc=(
         "Adaptive anti-aliasing of the direct light: a pixel whose direct-light rays "
         "disagree, so that their mean's relative variance, Var / (N (mean^2 + 0.01)) "

@@ -11,6 +11,8 @@ from __future__ import annotations
 import drjit as dr
 import numpy as np
 
+from . import jit
+
 
 class SoA:
     """A named set of Dr.Jit arrays with one entry per element.
@@ -161,7 +163,7 @@ def from_numpy(kind, a: np.ndarray):
     component (building a nested array from one NumPy array at once slices it
     with literal offsets, again a kernel per size)."""
     if dr.depth_v(kind) <= 1:
-        return kind(np.ascontiguousarray(a))
+        return jit.host(kind, a)
     out = dr.zeros(kind, a.shape[-1])
     for i in range(a.shape[0]):
         out[i] = from_numpy(type(out[i]), a[i])

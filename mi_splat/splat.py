@@ -19,7 +19,6 @@ behind these choices).
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import drjit as dr
@@ -38,6 +37,7 @@ FILL_TILES = (16, 64)     # tile sizes (pixels) of the hole-filling estimate
 # Plain atomics: on the LLVM backend 'Auto' makes per-thread copies of the
 # whole buffer for every splat call (docs/measurements.md, Small images)
 SCATTER = dr.ReduceMode.Direct
+TILE_REDUCE = dr.ReduceMode.Local
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,7 @@ class Weighting:
 
     def uncovered(self, buffer: 'SplatBuffer', valid) -> mi.Bool:
         """Eq. (10): valid samples that no record reaches yet."""
-        return valid & (buffer.w < self.dev.coverage)
+        return valid & (buffer.w_where(valid) < self.dev.coverage)
 
 
 @dataclass
@@ -102,13 +102,13 @@ class SplatTarget:
         x, y = grid.pixel_of(dr.arange(mi.UInt32, grid.count))
         tile = (y // TILE) * ((grid.dev.width + TILE - 1) // TILE) + x // TILE
         inf = np.full(tiles, np.inf, np.float32)
-        lo = mi.Point3f(*[mi.Float(inf) for _ in range(3)])        # (host copies: no launch)
-        hi = mi.Point3f(*[mi.Float(-inf) for _ in range(3)])
+        lo = mi.Point3f(*[jit.host(mi.Float, inf) for _ in range(3)])   # (no launch)
+        hi = mi.Point3f(*[jit.host(mi.Float, -inf) for _ in range(3)])
         for a in range(3):
             dr.scatter_reduce(dr.ReduceOp.Min, lo[a], gb.p[a], tile, gb.valid,
-                              mode=dr.ReduceMode.Local)
+                              mode=TILE_REDUCE)
             dr.scatter_reduce(dr.ReduceOp.Max, hi[a], gb.p[a], tile, gb.valid,
-                              mode=dr.ReduceMode.Local)
+                              mode=TILE_REDUCE)
         if evaluate:
             dr.eval(lo, hi)
         return SplatTarget(gb, sensor, grid, (lo, hi))
@@ -131,8 +131,12 @@ class SplatBuffer:
         self.data = dr.zeros(mi.Float, 4 * count)
         dr.make_opaque(self.data)
 
-    def _channel(self, c) -> mi.Float:
-        return dr.gather(mi.Float, self.data, dr.arange(mi.UInt32, self.count) * 4 + c)
+    def _channel(self, c, active=True) -> mi.Float:
+        return dr.gather(mi.Float, self.data, dr.arange(mi.UInt32, self.count) * 4 + c, active)
+
+    def w_where(self, active) -> mi.Float:
+        """The weight sums where ``active`` (zero elsewhere; not read there)."""
+        return self._channel(3, active)
 
     @property
     def E(self) -> list:
@@ -268,9 +272,11 @@ def project_boxes(records: RecordSet, sensor: mi.Sensor, grid: SampleGrid, accur
     depth = [(to_camera @ c).z for c in corners]
     any_front = mi.Bool(False)
 
+    projector = Camera.of(sensor).projector()      # (its inputs once, for the 20 points)
+
     def include(point, active):
         nonlocal lo, hi
-        uv, _ = project(sensor, point)
+        uv, _ = projector(point)
         uv = uv + shift
         lo = dr.select(active, dr.minimum(lo, uv), lo)
         hi = dr.select(active, dr.maximum(hi, uv), hi)
@@ -427,15 +433,27 @@ def apply(boxes: Boxes, target: SplatTarget, buffer: SplatBuffer, weighting: Wei
     grid = target.grid
     K = len(boxes.records)
     tiles = ((grid.width + TILE - 1) // TILE) * ((grid.height + TILE - 1) // TILE)
-    slots = int(min(MAX_SLOTS, max(MIN_SLOTS, 2 * tiles)))
-    _splat_lanes(boxes, target, weighting, buffer, K, slots)
+    bits = int(min(MAX_SLOTS, max(MIN_SLOTS, 2 * tiles)) - 1).bit_length()
+    _splat_lanes(boxes, target, weighting, buffer, K, bits)
     buffer.eval()
 
 
-# Pair slots of one splat launch (TILE lanes each): enough lanes to fill
-# every thread, few enough that idle slots cost nothing
+# Pair slots of one splat launch (TILE lanes each), a power of two: enough
+# lanes to fill every thread, few enough that idle slots cost nothing
 MIN_SLOTS = 4096
 MAX_SLOTS = 1 << 16
+
+
+def _reversed(v, bits: int):
+    """The lowest ``bits`` bits of ``v`` in reverse order.  Slot s takes pair
+    reversed(s) first: however few the pairs, the slots that have one are
+    spread over the whole launch, so that every thread's blocks of lanes
+    (16384 each on the LLVM backend) get their share."""
+    v = mi.UInt32(v)
+    for shift, mask in ((1, 0x55555555), (2, 0x33333333), (4, 0x0F0F0F0F), (8, 0x00FF00FF)):
+        v = ((v >> shift) & mask) | ((v & mask) << shift)
+    v = (v >> 16) | (v << 16)
+    return v >> (32 - bits)
 
 
 def _sphere_meets_tile(pk, r, tile_x, tile_y, bounds, ntx, active):
@@ -467,7 +485,7 @@ def find_owner(offsets, count, q):
 
 
 @dr.syntax
-def _splat_lanes(boxes, target, weighting, buffer, K_host, slots_host):
+def _splat_lanes(boxes, target, weighting, buffer, K_host, bits):
     """One lane per (pair slot, pixel column of a tile): for each of its
     slot's pairs the record is read once, then the lane walks down the
     column's rows inside the record's box, and the samples of each pixel,
@@ -478,18 +496,19 @@ def _splat_lanes(boxes, target, weighting, buffer, K_host, slots_host):
     offsets, counts, ntx_r = boxes.offsets, boxes.count, boxes.ntx
     tx0, ty0, bx0, by0, bx1, by1 = boxes.tx0, boxes.ty0, boxes.x0, boxes.y0, boxes.x1, boxes.y1
     bounds, near = target.tiles, records.near
+    slots_host = 1 << bits
     v = jit.values(mi.UInt32, K=K_host, slots=slots_host)
     d, wd = grid.dev, weighting.dev
     accuracy, kappa, inv_a = wd.accuracy, wd.kappa, wd.inv
     less = inv_a if weighting.smooth else mi.Float(0.0)     # w - 1/a: smooth weights
     spp, width = d.spp, d.width
+    step = (width - 1) * spp                 # (from a row's last sample to the next's first)
     ntx_img = (d.width + TILE - 1) // TILE
     lane = dr.arange(mi.UInt32, slots_host * TILE)
-    slot = lane >> 4                         # (TILE = 16)
-    col = mi.Int32(lane & (TILE - 1))
+    col = mi.Int32(lane & (TILE - 1))        # (TILE = 16)
     last = dr.maximum(v.K, 1) - 1
     total = dr.gather(mi.UInt32, offsets, last) + dr.gather(mi.UInt32, counts, last)
-    q = mi.UInt32(slot)
+    q = _reversed(lane >> 4, bits)
     while q < total:
         k = find_owner(offsets, v.K, q)
         t = q - dr.gather(mi.UInt32, offsets, k)
@@ -518,11 +537,9 @@ def _splat_lanes(boxes, target, weighting, buffer, K_host, slots_host):
 
         n_samples = mi.UInt32(dr.maximum(rows, 0)) * spp
         i = mi.UInt32(0)
-        row = mi.UInt32(0)
         s = mi.UInt32(0)
+        sample = mi.UInt32(row0 * mi.Int32(width) + px) * spp
         while i < n_samples:
-            py = row0 + mi.Int32(row)
-            sample = mi.UInt32(py * mi.Int32(width) + px) * spp + s
             active = dr.gather(mi.Bool, gb.valid, sample)
             p = dr.gather(mi.Point3f, gb.p, sample, active)
             n = dr.gather(mi.Vector3f, gb.n, sample, active)
@@ -533,7 +550,7 @@ def _splat_lanes(boxes, target, weighting, buffer, K_host, slots_host):
             buffer.add(sample, w - less, E, active)
             s += 1
             wrap = s >= spp
-            row = dr.select(wrap, row + 1, row)
+            sample = dr.select(wrap, sample + 1 + step, sample + 1)
             s = dr.select(wrap, 0, s)
             i += 1
         q += v.slots

@@ -10,7 +10,6 @@ integrands, penumbrae and edges falls faster.
 
 from __future__ import annotations
 
-import drjit as dr
 import mitsuba as mi
 
 from . import jit
@@ -36,12 +35,10 @@ class PixelStrata:
     independent.  Arithmetic is in 32-bit fixed point (exact modulo 1).
     """
 
-    def __init__(self, lane: mi.UInt32, spp, seed):
-        # (``spp`` and ``seed`` may be Dr.Jit values; Python numbers enter
-        # the kernels as inputs, not literals: mi_splat.jit)
-        self.spp = spp if not isinstance(spp, int) else jit.divisor(spp)
-        self.pixel = lane // self.spp
-        self.sample = lane - self.pixel * self.spp
+    def __init__(self, lane: mi.UInt32, spp: int, seed):
+        # (``spp`` enters the kernels as an input, not a literal, as does a
+        # Python ``seed``: mi_splat.jit)
+        self.pixel, self.sample = jit.Divisor(spp).divmod(lane)
         self.seed = _seed(seed)
 
     @staticmethod
@@ -51,7 +48,7 @@ class PixelStrata:
         pixel's samples take, continued past them, so that points added to
         a pixel stay stratified with the ones it has (adaptive sampling)."""
         out = PixelStrata.__new__(PixelStrata)
-        out.spp, out.pixel, out.sample = 1, mi.UInt32(pixel), mi.UInt32(point)
+        out.pixel, out.sample = mi.UInt32(pixel), mi.UInt32(point)
         out.seed = _seed(seed)
         return out
 

@@ -4,7 +4,6 @@ reuse, the CLI."""
 
 import json
 
-import drjit as dr
 import numpy as np
 import pytest
 
