@@ -54,7 +54,8 @@ def exact_lights(scene: mi.Scene, lights: list, si, bsdf, ctx, active) -> mi.Spe
 
 
 def sampled_lights(scene: mi.Scene, lights: EmitterSet, si, bsdf, ctx, emitter_samples: int,
-                   bsdf_samples: int, emitter_point, bsdf_point, active) -> mi.Spectrum:
+                   bsdf_samples: int, emitter_point, bsdf_point, active,
+                   bsdf_where=None) -> mi.Spectrum:
     """Light reflected from the emitters of ``lights`` (lobes of ``ctx``):
     ``emitter_samples`` light samples with shadow rays and ``bsdf_samples``
     BSDF samples counting the members they hit, weighted by the power
@@ -65,22 +66,25 @@ def sampled_lights(scene: mi.Scene, lights: EmitterSet, si, bsdf, ctx, emitter_s
     functions of ``j`` (the estimator's loops do not carry a sampler's
     state through them).  A strategy
     with no samples is not traced at all (a symbolic loop of zero
-    iterations still costs its tracing on every call)."""
+    iterations still costs its tracing on every call).  ``bsdf_where``
+    (a mask, default everywhere): the lanes that take the BSDF samples;
+    elsewhere the light samples alone carry the estimate (MIS weight one)."""
     if not lights:
         return mi.Spectrum(0.0)
     if not lights.hittable:
         bsdf_samples = 0
     return _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
-                           emitter_point, bsdf_point, active)
+                           emitter_point, bsdf_point, active, bsdf_where)
 
 
 @dr.syntax
 def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
-                    emitter_point, bsdf_point, active):
+                    emitter_point, bsdf_point, active, bsdf_where=None):
     result = mi.Spectrum(0.0)
     counts = jit.values(mi.UInt32, e=emitter_samples, b=bsdf_samples)
+    n_b_lane = counts.b if bsdf_where is None else dr.select(bsdf_where, counts.b, 0)
     n_e = mi.Float(counts.e)
-    n_b = mi.Float(counts.b)
+    n_b = mi.Float(n_b_lane)
 
     # ---------------------- Emitter sampling ----------------------
     if emitter_samples > 0:
@@ -96,7 +100,7 @@ def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
     # ----------------------- BSDF sampling ------------------------
     if bsdf_samples > 0:
         j = mi.UInt32(0)
-        while j < counts.b:
+        while j < n_b_lane:
             u1, u2 = bsdf_point(j)
             bs, bsdf_weight = bsdf.sample(ctx, si, u1, u2, active)
             ok = active & (bs.pdf > 0)
@@ -130,6 +134,9 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     lobes no record serves (specular, transmission, glossy lobes too sharp
     for the cache), to the traced lobes (:func:`traced_lobes`), whose rays
     count the cached emission they find.
+
+    Returns the light, the rays' film positions and where the light samples
+    alone estimate the sampled emitters (None: BSDF samples everywhere).
     """
     ray, weight, pos = gbuffer.camera_rays(sensor, grid, strata, per_sample=rays_per_sample,
                                            index=index)
@@ -149,9 +156,18 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
 
     result = mi.Spectrum(0.0) if hide_emitters else si.emitter(scene).eval(si)
     result += exact_lights(scene, routing.exact, si, bsdf, ctx, active)
+    # BSDF samples where they can find an emitter that light samples find
+    # badly: through lobes that are not diffuse, and near an emitter (a wide
+    # solid angle); elsewhere a diffuse surface's BSDF sample rarely hits a
+    # light, and its ray costs what the light sample's does
+    where = None
+    if emitter_samples > 0 and bsdf_samples > 0 and routing.sampled.hittable:
+        where = ((bsdf.flags() & NOT_DIFFUSE) != 0) | routing.sampled.near(si.p)
     result += sampled_lights(scene, routing.sampled, si, bsdf, ctx, emitter_samples,
-                             bsdf_samples, emitter_point(st.EMITTER), bsdf_point(st.BSDF), active)
-    return mi.Color3f(result * weight), pos
+                             bsdf_samples, emitter_point(st.EMITTER), bsdf_point(st.BSDF), active,
+                             where)
+    light_only = None if where is None else active & ~where
+    return mi.Color3f(result * weight), pos, light_only
 
 
 def hit_direct(scene: mi.Scene, routing: LightRouting, sampler: mi.Sampler, si,
@@ -296,8 +312,11 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     v = jit.values(mi.UInt32, n=spp * D, extra=spp * D * (REFINE_FACTOR - 1), zero=0)
     if not box and D == 1 and not bound:
         # one ray per sample, at the sample's own position: it joins the sample
-        L, _ = image_direct(scene, sensor, grid, routing, _sample_strata(grid, seed, 1), 1,
-                            emitter_samples, bsdf_samples, hide_emitters)
+        L, _, light_only = image_direct(scene, sensor, grid, routing,
+                                        _sample_strata(grid, seed, 1), 1, emitter_samples,
+                                        bsdf_samples, hide_emitters)
+        if light_only is not None:
+            counters.add('direct_light_only', 1, light_only)
         L = _valid(L, counters)
         dr.eval(L)
         return ImageDirect(sample=L)
@@ -399,11 +418,15 @@ def _pixel_rays(scene, sensor, grid, est, pixels, first, count, store, counters)
     lum = mi.Float(0.0)
     lum_sq = mi.Float(0.0)
     invalid = mi.UInt32(0)
+    alone = mi.UInt32(0)        # rays whose light samples alone estimate it
     m = mi.UInt32(0)
     while m < count:
         strata = PixelStrata.continued(qg, first + m, seed)
-        L, pos = image_direct(scene, sensor, hidden.value, routing, strata, 1, emitter_samples,
-                              bsdf_samples, hide_emitters, index=sample)
+        L, pos, light_only = image_direct(scene, sensor, hidden.value, routing, strata, 1,
+                                          emitter_samples, bsdf_samples, hide_emitters,
+                                          index=sample)
+        if light_only is not None:
+            alone += dr.select(light_only, 1, 0)
         bad = _invalid(L)
         invalid += dr.select(bad, 1, 0)
         L = dr.select(bad, 0.0, L)
@@ -420,6 +443,7 @@ def _pixel_rays(scene, sensor, grid, est, pixels, first, count, store, counters)
     # (counted after the loop: a reduction in a symbolic loop's body breaks
     # the kernel, see docs/engineering-notes.md)
     counters.add('invalid_samples', invalid)
+    counters.add('direct_light_only', alone)
     return total, lum, lum_sq
 
 

@@ -57,6 +57,13 @@ MAX_EXACT = 8      # most delta lights evaluated one by one per sample
 DELTA = mi.EmitterFlags.DeltaPosition | mi.EmitterFlags.DeltaDirection
 
 
+# A point within this many bounding radii of an emitter's shape may see it
+# under a solid angle wide enough that BSDF sampling helps a diffuse surface
+# (EmitterSet.near); over MAX_NEAR_TESTS emitters every point counts as near
+NEAR_LIGHT = 4.0
+MAX_NEAR_TESTS = 8
+
+
 def is_delta(emitter) -> bool:
     return mi.has_flag(emitter.flags(), DELTA)
 
@@ -77,9 +84,11 @@ class EmitterSet:
     ray that hits an emitter on a shape counts where ``surface``.  Delta
     members are never hit."""
 
-    def __init__(self, members: list, environment=None, surface: bool = False):
+    def __init__(self, members: list, environment=None, surface: bool = False,
+                 peaked: tuple = ()):
         self.members = list(members)
         self.environment, self.surface = environment, surface
+        self.peaked = list(peaked)      # members that are an environment's peak (a sun)
         if not self.members:
             return
         # (one member is called directly, its code inlined in the kernel: a
@@ -97,6 +106,27 @@ class EmitterSet:
 
     def __len__(self) -> int:
         return len(self.members)
+
+    def near(self, p: mi.Point3f) -> mi.Bool:
+        """Per lane: whether ``p`` may see a member under a wide solid angle,
+        where BSDF sampling finds it better than light sampling: within
+        :data:`NEAR_LIGHT` bounding radii of a shape's emitter, or anywhere
+        for a member that is neither on a shape nor a delta light nor
+        peaked (an environment sampled directly, whose light comes from
+        everywhere).  Far from small emitters a diffuse surface's BSDF
+        sample rarely hits one, and its ray costs as much as the light's."""
+        near = mi.Bool(False)
+        if len(self.members) > MAX_NEAR_TESTS:
+            return mi.Bool(True)
+        for e in self.members:
+            shape = e.get_shape()
+            if shape is not None:
+                box = shape.bbox()
+                c, r = box.center(), 0.5 * dr.norm(box.max - box.min)
+                near |= dr.squared_norm(p - mi.Point3f(c)) < dr.square(NEAR_LIGHT * r)
+            elif not is_delta(e) and not any(e is x for x in self.peaked):
+                return mi.Bool(True)
+        return near
 
     def __bool__(self) -> bool:
         return bool(self.members)
@@ -295,6 +325,7 @@ class LightRouting:
         cache_area = mode == 'cache' and cache_enabled
         routes, exact, sampled, cached = [], [], [], []
         env_sampled = env_cached = None      # the members standing for the environment
+        peaks = []
         for i, e in enumerate(emitters):
             route = lambda how, why: routes.append(  # noqa: E731
                 Route(e.id() or f'emitter_{i}', e.class_name(), how, why))
@@ -316,6 +347,7 @@ class LightRouting:
                     smooth, peaked, share, what = split
                     cached.append(smooth)
                     sampled.append(peaked)
+                    peaks.append(peaked)
                     env_cached, env_sampled = smooth, peaked
                     route('cached', f'environment, smooth part ({1 - share:.1%} of its '
                                     'power): escaping record rays gather it')
@@ -331,11 +363,12 @@ class LightRouting:
                 route('sampled', "direct_light='sample'" if mode == 'sample' else
                       ('environment, sampled: no cache at this max_depth' if not cache_enabled
                        else f"direct_light='{mode}'") if is_environment(e) else
-                      'area light: stratified emitter and BSDF samples (MIS)')
+                      'area light: stratified emitter samples, and BSDF samples (MIS) on '
+                      'lobes that are not diffuse and near the light')
         self.mode = mode
         self.routes = routes
         self.exact = exact
-        self.sampled = EmitterSet(sampled, env_sampled, surface=not cache_area)
+        self.sampled = EmitterSet(sampled, env_sampled, surface=not cache_area, peaked=peaks)
         self.cached = EmitterSet(cached, env_cached, surface=cache_area)
         # At a record's hit every emitter not exact is sampled, as the scene has it
         others = [e for e in emitters if not any(e is x for x in exact)]

@@ -56,6 +56,8 @@ class RenderStats(TypedDict):
     seconds: dict               # per stage (StageTimer.STAGES) and 'total'
     invalid_samples: int        # samples (and direct-light rays) with NaN or negative light
     direct_refined: int         # pixels whose direct light got more rays (direct_refine)
+    direct_light_only: int      # direct-light rays estimated by light samples alone: diffuse
+                                # lobes far from every emitter (no BSDF sample)
     direct_supersampling: int   # the direct light's camera rays per sample (its 'auto' resolved)
     bands: int                  # bands of rows the film was rendered in (band_samples)
     clamped: dict               # per kind: new records whose radius hit the 'min' or 'max' bound
@@ -530,6 +532,8 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     D = _direct_rays_per_sample(settings, grid, ctx.routing if settings.max_depth != 1
                                 else LightRouting.none())
     direct_total = per_ray * (D * grid.count + refined * grid.spp * D * (direct.REFINE_FACTOR - 1))
+    light_only = counts.get('direct_light_only', 0)
+    direct_total -= light_only * settings.bsdf_samples
     record_rays = sum(r.rays + counts.get(f'{run.kind.name}_hits', 0) * run.kind.hit_rays
                       for run, r in zip(runs, placed))
     radiance = by_name.get('radiance')
@@ -542,7 +546,7 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
         passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
         covered=1.0 - uncovered / served if served else 1.0,
         rays=grid.count + direct_total + record_rays + traced_rays,
-        direct_refined=refined, direct_supersampling=D,
+        direct_refined=refined, direct_supersampling=D, direct_light_only=light_only,
         hemisphere_samples=ctx.record_settings.strat.count,
         samples=grid.count, lights=ctx.routing.summary(),
         splat_pairs=counts.get('splat_tiles', 0) * TILE * TILE * grid.spp,

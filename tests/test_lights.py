@@ -298,6 +298,37 @@ def test_area_light_samples_are_stratified_across_a_pixel():
     assert np.mean((theirs - ref) ** 2) > 3 * mse[64]
 
 
+def floor_under_square_light(height, half_size, eye, floor=1000):
+    return mi.load_dict({
+        'type': 'scene',
+        'floor': {'type': 'rectangle', 'to_world': T().scale(floor), 'bsdf': diffuse()},
+        'light': {'type': 'rectangle',
+                  'to_world': T().translate([0, 0, height]).rotate([1, 0, 0], 180)
+                  .scale(half_size),
+                  'emitter': {'type': 'area', 'radiance': {'type': 'rgb', 'value': 5.0}}},
+        'sensor': camera(eye, [0, 0, 0], 24)})
+
+
+@pytest.mark.parametrize('near', [False, True])
+def test_bsdf_samples_only_where_they_find_the_light(near):
+    """A diffuse floor under a square area light, direct light only.  Far
+    from a small light (3 above, 0.1 wide) a diffuse surface's BSDF sample
+    rarely hits it: every direct-light ray is estimated by its light
+    samples alone (stats['direct_light_only']).  Close under a wide light
+    (0.2 above, 1 wide, over a floor 3 wide) light samples of the nearby
+    edges are noisy and BSDF samples with MIS are kept on every ray.  Either way the image
+    agrees with path tracing."""
+    scene = floor_under_square_light(*((0.2, 0.5, [0, -3, 1], 1.5) if near else
+                                       (3.0, 0.05, [0, 0, 2])))
+    integ = splat_integrator(max_depth=2)
+    ours = np.array(mi.render(scene, integrator=integ, spp=4, seed=1))
+    st = integ.stats
+    rays = st['direct_supersampling'] * (st['samples'] + st['direct_refined'] * 4 * 3)
+    assert st['direct_light_only'] == (0 if near else rays)
+    ref = path_image(scene, 1024, max_depth=2)
+    assert abs(ours.mean() / ref.mean() - 1) < 0.02
+
+
 def test_routes_follow_max_depth():
     """Without the cache (max_depth 2) the environment is sampled."""
     integ = splat_integrator(max_depth=2)
