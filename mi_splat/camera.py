@@ -10,7 +10,7 @@ compiled anew for every film size (``thinlens`` projects the same way).
 functions (``mi.perspective_projection`` with the sensor's parameters:
 the same float operations, so the same bits), and replays the sensor's
 arithmetic on them as kernel inputs: the rays are bit for bit Mitsuba's
-(``tests/test_plugin.py``), and a new resolution compiles one small kernel
+(``tests/test_jit.py``), and a new resolution compiles one small kernel
 (these numbers) instead of every camera kernel.  Other sensors are called
 as they are (the orthographic camera has no such literal; its projection
 is an affine map fitted to three of its rays).

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from .brdf import NOT_DIFFUSE, OTHER_LOBES
 from .lights import EmitterSet, LightRouting, shadow_ray
@@ -299,9 +300,9 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     rays disagree (``refine``: the bound of :func:`noisy_pixels`; 0 or one
     ray per pixel: none).
 
-    One lane per pixel walks its rays (:func:`_pixel_rays`), so the mean of
-    a pixel's rays is summed in registers and its variance estimated
-    there: one kernel, then one for the refined pixels.  Rays with
+    One kernel casts every pixel's rays and sums them per pixel
+    (:func:`_pixel_rays`), with the sums of luminance and its square that
+    estimate the pixel's variance; then one for the refined pixels.  Rays with
     non-finite or negative light are set to zero and counted
     (``invalid_samples`` of ``counters``)."""
     D = rays_per_sample
@@ -309,7 +310,7 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     bound = refine if D * spp > 1 else 0.0
     box = sensor.film().rfilter().is_box_filter()
     est = (routing, emitter_samples, bsdf_samples, hide_emitters, _seed_of(seed))
-    v = jit.values(mi.UInt32, n=spp * D, extra=spp * D * (REFINE_FACTOR - 1), zero=0)
+    v = jit.values(mi.UInt32, n=spp * D, zero=0)
     if not box and D == 1 and not bound:
         # one ray per sample, at the sample's own position: it joins the sample
         L, _, light_only = image_direct(scene, sensor, grid, routing,
@@ -325,8 +326,8 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     # pixels from an array, and their ray counts and offsets are inputs)
     every = dr.arange(mi.UInt32, pixels)
     dr.make_opaque(every)
-    store = None if box else _RayStore(pixels * spp * D, v.n)
-    total, lum, lum_sq = _pixel_rays(scene, sensor, grid, est, every, v.zero, v.n, store,
+    store = None if box else _RayStore(pixels * spp * D)
+    total, lum, lum_sq = _pixel_rays(scene, sensor, grid, est, every, v.zero, spp * D, store,
                                      counters)
     dr.eval(total, lum, lum_sq)
     noisy = noisy_pixels(lum, lum_sq, spp * D, bound) if bound else None
@@ -338,8 +339,9 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
         return ImageDirect(rays=(store.L, store.pos, None))
     # the refined pixels' further rays: the points of their sequences after
     # the first spp D (stratified with those)
-    more_store = None if box else _RayStore(refined * spp * D * (REFINE_FACTOR - 1), v.extra)
-    more, _, _ = _pixel_rays(scene, sensor, grid, est, picked, v.n, v.extra, more_store,
+    n_more = spp * D * (REFINE_FACTOR - 1)
+    more_store = None if box else _RayStore(refined * n_more)
+    more, _, _ = _pixel_rays(scene, sensor, grid, est, picked, v.n, n_more, more_store,
                              counters)
     if box:
         # (a refined pixel's mean is over F times the rays; the other
@@ -364,12 +366,11 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
 
 class _RayStore:
     """Where :func:`_pixel_rays` writes each ray's light and film position
-    (``lane * stride + m`` for ray m of a lane)."""
+    (ray m of entry i at ``i * count + m``)."""
 
-    def __init__(self, size: int, stride):
+    def __init__(self, size: int):
         self.L = dr.empty(mi.Color3f, size)
         self.pos = dr.empty(mi.Point2f, size)
-        self.stride = stride
 
 
 def _seed_of(seed) -> int:
@@ -399,52 +400,44 @@ def _valid(L, counters, active=True):
     return dr.select(bad, 0.0, L)
 
 
-@dr.syntax
-def _pixel_rays(scene, sensor, grid, est, pixels, first, count, store, counters):
-    """One lane per entry of ``pixels`` (grid pixels, an evaluated array):
-    its rays ``first .. first + count - 1`` (points of the pixel's stratified
-    sequence, continued past its first ``spp D`` for refinement): the sum of
+def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, counters):
+    """Rays ``first .. first + count - 1`` of each entry of ``pixels`` (grid
+    pixels, an evaluated array; points of the pixel's stratified sequence,
+    continued past its first ``spp D`` for refinement): per entry the sum of
     their light, of its luminance and of its squared luminance, and, with
-    ``store``, each ray's light and film position."""
+    ``store``, each ray's light and film position.
+
+    One lane per ray, a pixel's rays in consecutive lanes: a SIMD packet's
+    rays start on one surface, meet one BSDF and aim at the same lights
+    (one lane per pixel walking its rays in a loop took twice the time on
+    Sponza, whose packets then spanned 16 pixels of a row); the sums are
+    atomics that a packet first reduces over its lanes."""
     routing, emitter_samples, bsdf_samples, hide_emitters, seed = est
-    lane = dr.arange(mi.UInt32, dr.width(pixels))
-    pixel = dr.gather(mi.UInt32, pixels, lane)
-    base = lane * store.stride if store is not None else None
+    n = dr.width(pixels)
+    lane = dr.arange(mi.UInt32, n * count)
+    entry, m = jit.Divisor(count).divmod(lane)
+    pixel = dr.gather(mi.UInt32, pixels, entry)
     qg = pixel + jit.one(mi.UInt32, grid.first // grid.spp)     # the pixel in the whole film
-    sample = pixel * grid.dev.spp                        # (its first sample: its position)
-    # (a frozen dataclass read in a symbolic loop would be taken for loop state)
-    hidden = jit.Hidden(grid)
-    total = mi.Color3f(0.0)
-    lum = mi.Float(0.0)
-    lum_sq = mi.Float(0.0)
-    invalid = mi.UInt32(0)
-    alone = mi.UInt32(0)        # rays whose light samples alone estimate it
-    m = mi.UInt32(0)
-    while m < count:
-        strata = PixelStrata.continued(qg, first + m, seed)
-        L, pos, light_only = image_direct(scene, sensor, hidden.value, routing, strata, 1,
-                                          emitter_samples, bsdf_samples, hide_emitters,
-                                          index=sample)
-        if light_only is not None:
-            alone += dr.select(light_only, 1, 0)
-        bad = _invalid(L)
-        invalid += dr.select(bad, 1, 0)
-        L = dr.select(bad, 0.0, L)
-        if store is not None:
-            for i in range(3):
-                dr.scatter(store.L[i], L[i], base + m)
-            for i in range(2):
-                dr.scatter(store.pos[i], pos[i], base + m)
-        total += L
-        y = mi.luminance(L)
-        lum += y
-        lum_sq += y * y
-        m += 1
-    # (counted after the loop: a reduction in a symbolic loop's body breaks
-    # the kernel, see docs/engineering-notes.md)
-    counters.add('invalid_samples', invalid)
-    counters.add('direct_light_only', alone)
-    return total, lum, lum_sq
+    strata = PixelStrata.continued(qg, first + m, seed)
+    L, pos, light_only = image_direct(scene, sensor, grid, routing, strata, 1, emitter_samples,
+                                      bsdf_samples, hide_emitters,
+                                      index=pixel * grid.dev.spp)  # (its first sample's position)
+    if light_only is not None:
+        counters.add('direct_light_only', 1, light_only)
+    L = _valid(L, counters)
+    if store is not None:
+        for i in range(3):
+            dr.scatter(store.L[i], L[i], lane)
+        for i in range(2):
+            dr.scatter(store.pos[i], pos[i], lane)
+    # (per entry: R, G, B, luminance, squared luminance; host zeros, no launch)
+    sums = jit.host(mi.Float, np.zeros(5 * n, np.float32))
+    y = mi.luminance(L)
+    for c, value in enumerate((L[0], L[1], L[2], y, y * y)):
+        dr.scatter_reduce(dr.ReduceOp.Add, sums, value, entry * 5 + c, mode=dr.ReduceMode.Local)
+    at = dr.arange(mi.UInt32, n) * 5
+    part = [dr.gather(mi.Float, sums, at + c) for c in range(5)]
+    return mi.Color3f(*part[:3]), part[3], part[4]
 
 
 def concat(arrays):

@@ -44,13 +44,32 @@ def host(kind, a) -> object:
     return kind(out)
 
 
+_SLOTS = [None, 0]      # values' memory: a 64-byte aligned buffer and its next free slot
+SLOT = 16               # 32-bit words per slot: 64 bytes (the LLVM backend reads an
+                        # address aligned to less as unaligned: another kernel)
+POOL_SLOTS = 2048       # slots per buffer (a new buffer when one is used up)
+
+
+def _slot(dtype) -> np.ndarray:
+    """A fresh one-element array in 64-byte aligned host memory that no
+    other value has used (a buffer's slots are never reused: an array
+    mapped from it lives on in the kernels that read it)."""
+    buf, i = _SLOTS
+    if buf is None or i == POOL_SLOTS:
+        raw = np.empty(POOL_SLOTS * SLOT + 16, np.uint32)
+        off = (-raw.ctypes.data % 64) // 4
+        buf, i = raw[off:off + POOL_SLOTS * SLOT], 0
+    _SLOTS[0], _SLOTS[1] = buf, i + 1
+    return buf[i * SLOT:i * SLOT + 1].view(dtype)
+
+
 def values(kind, **named) -> SimpleNamespace:
     """``named`` scalars of type ``kind`` (``mi.UInt32``, ``mi.Float``,
-    ``mi.Int32``) as kernel inputs: each a width-1 array of host memory
-    (:func:`host`: no launch), which a kernel loads once per SIMD packet and
-    broadcasts, whatever its value.  (A gather from one array of them at an
-    opaque index would cost a vector gather per value per packet, a tenth
-    of a small kernel's time; ``dr.opaque`` a launch per value.)
+    ``mi.Int32``) as kernel inputs: each a width-1 array of 64-byte aligned
+    host memory (as :func:`host`; no launch, about a microsecond), which a kernel
+    loads once per SIMD packet and broadcasts, whatever its value.  (A
+    gather from one array of them at an opaque index would cost a vector
+    gather per value per packet; ``dr.opaque`` a launch per value.)
 
     Made at each call, so that a kernel's inputs are the same whatever the
     values (two equal values are still two inputs).  During a render
@@ -61,7 +80,9 @@ def values(kind, **named) -> SimpleNamespace:
     keep = _FRAMES[-1][0] if _FRAMES else None
     out = {}
     for name, v in named.items():
-        out[name] = host(kind, np.array([v], dtype))
+        at = _slot(dtype)
+        at[0] = v
+        out[name] = kind(at)
         if keep is not None:
             keep.append(out[name])
     return SimpleNamespace(**out)
@@ -98,7 +119,7 @@ class Divisor:
     literal, measured); this is a multiply-high, a shift and one
     correction: with s = floor(log2 d) and m = min(floor(2^(32 + s) / d),
     2^32 - 1), floor(n / d) is q = mulhi(n, m) >> s or q + 1, for every
-    32-bit n (tests/test_plugin.py checks it against NumPy)."""
+    32-bit n (tests/test_jit.py checks it against NumPy)."""
 
     def __init__(self, d: int):
         d = int(d)

@@ -95,8 +95,7 @@ class EmitterSet:
         # call through a one-wide pointer array would be a *direct callable*,
         # whose name can clash with an indirect callable's of the same kernel
         # (LLVM then rejects the module, "invalid redefinition of function";
-        # docs/engineering-notes.md), and a two-wide one an indirect call that
-        # costs the record rays a third of their time)
+        # docs/engineering-notes.md), and a two-wide one an indirect call)
         self.ptrs = mi.EmitterPtr(self.members) if len(self.members) > 1 else None
         weights = [float(e.sampling_weight()) for e in self.members]
         self.total_weight = sum(weights)

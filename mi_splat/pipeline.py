@@ -132,9 +132,6 @@ class KindRun:
         # the samples whose coverage placement seeks ('sample': every one;
         # 'pixel': each pixel's first, and those across a silhouette from it)
         self.seek = self.valid & _coverage_samples(target.gb, target.grid, settings.coverage)
-        # (stored by the first kernel that reads it, the first pass's pick:
-        # recomputed, its gathers cost each pass's pick two thirds of its time)
-        dr.schedule(self.seek)
         self.max_new = max(0, settings.max_records - self.cached)
         self.neighbour_clamp = settings.neighbour_clamp and kind.name == 'irradiance'
         self.work = {}
@@ -163,10 +160,7 @@ class KindRun:
                 self.work[key] = self.work.get(key, 0) + value
 
     def uncovered(self) -> mi.Bool:
-        # (a sample once covered stays so: each pass tests only the samples
-        # the last left uncovered, whose mask its pick stored)
-        self.seek = self.kind.weighting.uncovered(self.buffer, self.seek)
-        return self.seek
+        return self.kind.weighting.uncovered(self.buffer, self.seek)
 
     def add(self, points, pass_index: int):
         """Compute records at ``points`` and splat them: ``(records, rays)``.

@@ -77,7 +77,7 @@ class Weighting:
 
     def uncovered(self, buffer: 'SplatBuffer', valid) -> mi.Bool:
         """Eq. (10): valid samples that no record reaches yet."""
-        return valid & (buffer.w_where(valid) < self.dev.coverage)
+        return valid & (buffer.w < self.dev.coverage)
 
 
 @dataclass
@@ -131,12 +131,8 @@ class SplatBuffer:
         self.data = dr.zeros(mi.Float, 4 * count)
         dr.make_opaque(self.data)
 
-    def _channel(self, c, active=True) -> mi.Float:
-        return dr.gather(mi.Float, self.data, dr.arange(mi.UInt32, self.count) * 4 + c, active)
-
-    def w_where(self, active) -> mi.Float:
-        """The weight sums where ``active`` (zero elsewhere; not read there)."""
-        return self._channel(3, active)
+    def _channel(self, c) -> mi.Float:
+        return dr.gather(mi.Float, self.data, dr.arange(mi.UInt32, self.count) * 4 + c)
 
     @property
     def E(self) -> list:
