@@ -135,13 +135,21 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
                     st.done = True          # (its uncovered samples: those of its last pick)
                     continue
                 active.append((i, kind, st, allowed))
-            picked = picker.pick([(i, kind.uncovered()) for i, kind, _, _ in active],
-                                 max(1, int(cell)), passes)
-            for (i, kind, st, allowed), chosen in zip(active, picked):
+            # (the uncovered samples are counted where the floor's rule reads
+            # them, at a pass that may be a kind's last, and with a budget,
+            # which one kind's picks can exhaust for all: an atomic count of
+            # every uncovered sample into one entry contends at large films)
+            count = floor_left is not None or (1.0 < floor and cell <= floor) \
+                or passes == max_passes - 1 or budget is not None
+            offers = [(i, kind.uncovered()) for i, kind, _, _ in active]
+            picked = picker.pick(offers, max(1, int(cell)), passes, count)
+            for (i, kind, st, allowed), (_, mask), chosen in zip(active, offers, picked):
                 st.left = None              # (counted on the device)
                 if dr.width(chosen) == 0:
                     st.left, st.done = 0, True
                     continue
+                if dr.width(chosen) >= allowed and not count:
+                    picker.count(i, passes, mask)   # (its last pass)
                 if dr.width(chosen) > allowed:
                     chosen = subset(chosen, allowed, passes)
                 spent += dr.width(chosen)
@@ -190,18 +198,20 @@ class _Cells:
 @dr.syntax
 def _offer(idx, masks, tables, counts, slots, cells):
     """Kernel one: every uncovered sample offers itself to its cell (an
-    atomic maximum of its key) and is counted.  (Under a symbolic
-    condition: SIMD packets with no uncovered sample do nothing.)"""
+    atomic maximum of its key) and, where the pass counts them, is counted.
+    (Under a symbolic condition: SIMD packets with no uncovered sample do
+    nothing.)"""
     any_mask = mi.Bool(False)
     for mask in masks:
         any_mask |= mask
     if any_mask:
-        _, _, _, _, cell, _, key = cells.value.of(idx)
+        c = cells.value
+        _, _, _, _, cell, _, key = c.of(idx)
         for mask, table, slot in zip(masks, tables, slots):
             dr.scatter_reduce(dr.ReduceOp.Max, table, key, cell, mask,
                               mode=dr.ReduceMode.Local)
-            dr.scatter_reduce(dr.ReduceOp.Add, counts, mi.UInt32(1), slot, mask,
-                              mode=dr.ReduceMode.Local)
+            dr.scatter_reduce(dr.ReduceOp.Add, counts, mi.UInt32(1), slot,
+                              mask & (c.v.count != 0), mode=dr.ReduceMode.Local)
 
 
 @dr.syntax
@@ -258,7 +268,8 @@ class _Picker:
     older entries read as empty: the table is cleared once, not per pass.
     A winner's sample follows from its priority (``PRIORITY_MUL`` is
     invertible modulo 2^32), so no cell stores its position.  Uncovered
-    samples are counted per pass and kind on the device (:meth:`left`)."""
+    samples are counted per pass and kind on the device where a pass asks
+    (:meth:`left`)."""
 
     def __init__(self, grid: SampleGrid, kinds: int, max_passes: int):
         self.grid, self.kinds = grid, kinds
@@ -267,14 +278,14 @@ class _Picker:
         self.counts = jit.host(mi.UInt32, np.zeros((max_passes + 1) * max(kinds, 1), np.uint32))
         self.last = {}          # kind -> the last pass it picked in
 
-    def pick(self, uncovered: list, c: int, pass_index: int) -> list:
+    def pick(self, uncovered: list, c: int, pass_index: int, count: bool = True) -> list:
         """``[(kind index, uncovered mask), ...]`` -> the chosen samples of
-        each, in sample order."""
+        each, in sample order; ``count``: count the uncovered samples."""
         if not uncovered:
             return []
         grid = self.grid
         v = jit.values(mi.UInt32, c=c, salt=(pass_index * 0x9E3779B9) & 0xFFFFFFFF,
-                       epoch=pass_index + 1, slot=pass_index * self.kinds,
+                       epoch=pass_index + 1, slot=pass_index * self.kinds, count=int(count),
                        ncx=(grid.width + c - 1) // c, ncy=(grid.height + c - 1) // c)
         cells = _Cells(grid, v, jit.Divisor(c))
         idx = dr.arange(mi.UInt32, grid.count)
@@ -288,6 +299,12 @@ class _Picker:
         keeps = [_kept(idx, mask, self.tables[i], jit.Hidden(cells)) for i, mask in uncovered]
         dr.eval(*keeps)                                              # (one kernel)
         return [jit.compress(keep) for keep in keeps]
+
+    def count(self, i: int, pass_index: int, mask):
+        """Count kind ``i``'s uncovered samples ``mask`` at the pick of
+        ``pass_index``, which did not count them."""
+        dr.scatter_reduce(dr.ReduceOp.Add, self.counts, dr.count(mask),
+                          jit.one(mi.UInt32, pass_index * self.kinds + i))
 
     def lefts(self) -> np.ndarray:
         """The uncovered samples at each pass's pick, (pass, kind): a host read."""
