@@ -67,6 +67,17 @@ def _parser():
     w.add_argument('--reference-res', type=int, default=64,
                    help='resolution at which flicker is measured (divides the image size)')
 
+    c = sub.add_parser('check', help="a scene library through radiance_cache_splat and path at "
+                       'equal time: contact sheets and an index page')
+    c.add_argument('targets', nargs='+', metavar='SCENE.xml|DIR')
+    c.add_argument('-a', dest='search', action='append', default=[], metavar='SEARCH_DIR',
+                   help='add a folder to the file resolver (as mitsuba -a)')
+    c.add_argument('--res', type=int, default=128, help="the film's longer side (default 128)")
+    c.add_argument('--spp', type=int, default=8)
+    c.add_argument('--ref-spp', type=int, default=1024)
+    c.add_argument('-o', '--out', default='out/check', help='folder of the sheets and index.md')
+    c.add_argument('--json', action='store_true', help='print the rows as JSON')
+
     ref = sub.add_parser('reference', help='render (or find) a cached converged path reference')
     ref.add_argument('scene')
     ref.add_argument('--res', type=int, required=True)
@@ -146,12 +157,36 @@ def main(argv=None) -> int:
             return 2
     try:
         return {'render': _render, 'reference': _reference, 'sweep': _sweep,
-                'walkthrough': _walkthrough, 'budget': _budget}[args.command](args)
+                'walkthrough': _walkthrough, 'budget': _budget,
+                'check': _check}[args.command](args)
     except (RuntimeError, ValueError, NotImplementedError) as e:
         # Mitsuba's parser and the plugin's checks: the first line says what is wrong
         lines = [line for line in str(e).splitlines() if line.strip()]
         print(f'error: {lines[-1] if lines else type(e).__name__}', file=sys.stderr)
         return 1
+
+
+def _check(args) -> int:
+    from . import check
+
+    rows = check.run(args.targets, res=args.res, spp=args.spp, ref_spp=args.ref_spp,
+                     search=args.search, out_dir=args.out, show_progress=not args.json)
+    if args.json:
+        print(check.as_json(rows))
+        return 0
+    ok = [r for r in rows if r.status == 'ok']
+    for r in rows:
+        name = pathlib.Path(r.scene).name
+        if r.status == 'ok':
+            print(f'{name:48s} brightness {r.brightness:.3f}  relMSE {r.relmse:.2e} vs path '
+                  f'{r.path_relmse:.2e} ({r.path_spp} spp)  blurred {r.blurred:.2e} vs '
+                  f'{r.path_blurred:.2e}  -> {r.verdict}')
+        else:
+            print(f'{name:48s} {r.status}: {r.reason}')
+    print(f'{sum(r.verdict == "splat" for r in ok)} of {len(ok)} rendered scenes won by the '
+          f'splat at equal time; {len(rows) - len(ok)} not rendered; '
+          f'index: {pathlib.Path(args.out) / "index.md"}')
+    return 0
 
 
 def _reference(args) -> int:

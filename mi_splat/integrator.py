@@ -91,7 +91,13 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
     def __init__(self, props=mi.Properties()):
         super().__init__(props)
-        self.settings = params.read(props)
+        try:
+            self.settings = params.read(props)
+        except ValueError as e:
+            # (Mitsuba reports a plugin's error after its own context and a
+            # traceback: the first line a user reads says what is wrong)
+            mi.Log(mi.LogLevel.Warn, str(e))
+            raise
         s = self.settings
         self.strat = Stratification.of(s.hemisphere_samples)
         extra = -1 if s.max_depth == -1 else max(0, s.max_depth - 3)
@@ -181,7 +187,13 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         of a kind of plugin and one traced after with several would put
         the same function into one kernel twice, as a direct and an
         indirect callable of one name, which LLVM rejects ("invalid
-        redefinition of function"; docs/engineering-notes.md)."""
+        redefinition of function"; docs/engineering-notes.md).
+
+        An interrupted render (Ctrl-C) says so and raises
+        ``KeyboardInterrupt`` (``mi.render``'s differentiable wrapper turns
+        it into a ``RuntimeError``; ``integrator.render`` does not); the
+        integrator stays usable, and its caches keep the records already
+        made."""
         collecting = gc.isenabled()
         gc.disable()
         try:
@@ -191,6 +203,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                     yield log
                 finally:
                     log.close()
+        except KeyboardInterrupt:
+            dr.sync_thread()        # (no kernel left running on the render's arrays)
+            mi.Log(mi.LogLevel.Warn, 'radiance_cache_splat: render interrupted; the '
+                   'integrator and its caches stay usable')
+            raise KeyboardInterrupt('radiance_cache_splat: render interrupted') from None
         finally:
             if collecting:
                 gc.enable()
@@ -363,6 +380,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         if self._scene_key is not None and key != self._scene_key:
             self.clear_cache()
         if key != self._scene_key or self.context is None:
+            _check_media(scene, shapes)
             s = self.settings
             self.context = SceneContext(
                 scene=scene,
@@ -528,6 +546,21 @@ def _views(sensor) -> list:
                      'rfilter': sensor.film().rfilter()},
             'sampler': sensor.sampler().clone()}))
     return views
+
+
+def _check_media(scene, shapes):
+    """Participating media are refused with the reason: the records gather
+    surface light only, and ``path``, the reference, ignores media too (the
+    ground truth of a scene with media is ``volpath``)."""
+    where = [s.id() or s.class_name() for s in shapes
+             if s.interior_medium() is not None or s.exterior_medium() is not None]
+    where += [f'sensor {s.id() or s.class_name()}' for s in scene.sensors()
+              if s.get_medium() is not None]
+    if where:
+        raise NotImplementedError(
+            'radiance_cache_splat: participating media are not supported (a medium on '
+            f'{", ".join(where[:3])}{" ..." if len(where) > 3 else ""}): the records gather '
+            "surface light only; render this scene with Mitsuba's volpath")
 
 
 def _sensor(scene, sensor):

@@ -27,6 +27,7 @@ Records know nothing about cameras: they are reused from any viewpoint.
 from __future__ import annotations
 
 import os
+import zipfile
 
 import mitsuba as mi
 import numpy as np
@@ -143,7 +144,7 @@ class RecordCache:
                 raise ValueError('a single array, not an .npz archive of records')
             with f:
                 arrays = {k: f[k] for k in f.files}
-        except (OSError, ValueError, EOFError) as e:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
             raise ValueError(f'{cls.__name__}.load({str(path)!r}): not a record cache '
                              f'written by save(): {e}') from None
         accuracy = float(arrays.pop('accuracy', np.nan))

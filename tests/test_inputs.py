@@ -191,3 +191,53 @@ def assert_render_fails(scene, message):
         chain.append(str(err))
         err = err.__cause__
     assert any(message in m for m in chain), chain
+
+
+def test_truncated_cache_file_is_a_value_error_naming_it(tmp_path):
+    """A cache file cut short (a copy interrupted) is a ValueError that names
+    the file, not the zip module's own exception."""
+    from mi_splat import RecordCache
+    scene = cornell(16)
+    integ = splat_integrator(hemisphere_samples=32)
+    mi.render(scene, integrator=integ, spp=1)
+    path = tmp_path / 'records.npz'
+    integ.cache.save(path)
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) // 2])
+    with pytest.raises(ValueError, match='records.npz.*not a record cache'):
+        RecordCache.load(path)
+
+
+def test_an_interrupted_render_says_so_and_leaves_the_integrator_usable(monkeypatch):
+    """Ctrl-C during a render: integrator.render raises KeyboardInterrupt
+    naming the plugin, and the next render of the same integrator is the
+    render it would have been (the records made before the interrupt stay)."""
+    from mi_splat import pipeline
+    scene = cornell(16)
+    integ = splat_integrator(hemisphere_samples=32)
+    reference = np.array(mi.render(scene, integrator=splat_integrator(hemisphere_samples=32),
+                                   spp=1, seed=4))
+    original = pipeline._direct
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(pipeline, '_direct', interrupted)
+    with pytest.raises(KeyboardInterrupt, match='radiance_cache_splat: render interrupted'):
+        integ.render(scene, seed=4, spp=1)
+    monkeypatch.setattr(pipeline, '_direct', original)
+    assert integ.context.scene is None         # (the scene is not kept: no cycle)
+    made = len(integ.cache)
+    assert made > 0
+    integ.clear_cache()
+    again = np.array(mi.render(scene, integrator=integ, spp=1, seed=4))
+    np.testing.assert_allclose(again, reference, rtol=1e-5, atol=1e-6)
+
+
+def test_a_refused_parameter_is_the_first_line_a_user_reads(capfd):
+    """Mitsuba reports a plugin's error after its own context and a
+    traceback; the plugin logs it first."""
+    with pytest.raises(Exception):
+        splat_integrator(accuracy=-1.0)
+    err = capfd.readouterr()
+    first = next(line for line in (err.err + err.out).splitlines() if line.strip())
+    assert "radiance_cache_splat: 'accuracy' must be" in first
