@@ -42,7 +42,7 @@ setup() {
     if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
         echo "[setup] installing mi_splat and its dependencies into .venv" >&2
         .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-        .venv/bin/python -m pip install -q -e ".[eval,test]"
+        .venv/bin/python -m pip install -q -e ".[eval,test,denoise]"
         echo "$want" > "$stamp"
     fi
 }

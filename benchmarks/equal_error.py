@@ -58,6 +58,8 @@ def add_render_arguments(p):
     p.add_argument('--ref-spp', type=int, default=2048)
     p.add_argument('--no-budget', action='store_true', help='skip the error budget')
     p.add_argument('--path-spp', default='8,16,32,64,128,256')
+    p.add_argument('--oidn-spp', default=None,
+                   help='spp of path + OIDN (default: --path-spp); needs the denoise extra')
     p.add_argument('--no-first', action='store_true',
                    help='skip the first renders in new processes')
     return p
@@ -75,6 +77,7 @@ def main(argv=None):
 
     mi.set_variant(args.variant)
     import mi_splat  # noqa: F401
+    from mi_splat.evaluation import denoise
     from mi_splat.evaluation.budget import measure
     from mi_splat.evaluation.metrics import equal_error_time, relmse
     from mi_splat.evaluation.sweep import timed_render
@@ -129,6 +132,15 @@ def main(argv=None):
         curve.append((t, relmse(img, ref), spp))
     t_equal = equal_error_time([(c[0], net(c[1])) for c in curve], net(err))
 
+    # ---------------------------- path + OIDN --------------------------------
+    oidn, t_oidn = [], None
+    if denoise.available():
+        denoise.path_denoised(scene, 1, seed=0)  # compile
+        for spp in [int(s) for s in (args.oidn_spp or args.path_spp).split(',')]:
+            img, t = denoise.path_denoised(scene, spp, seed=spp)
+            oidn.append((t, relmse(img, ref), spp))
+        t_oidn = equal_error_time([(c[0], net(c[1])) for c in oidn], net(err))
+
     # --------------------- first renders, new processes ----------------------
     first = None
     if not args.no_first:
@@ -149,6 +161,9 @@ def main(argv=None):
         'path_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1], 'relmse_net': net(c[1])}
                        for c in curve],
         'path_equal_error_s': t_equal, 'speedup': t_equal / secs,
+        'oidn_curve': [{'spp': c[2], 'seconds': c[0], 'relmse': c[1], 'relmse_net': net(c[1])}
+                       for c in oidn],
+        'oidn_equal_error_s': t_oidn, 'speedup_oidn': t_oidn / secs if t_oidn else None,
         'first_render': first, 'jit': stats['jit'],
     }
     tag = f'_ra{args.radiance_accuracy}' if args.radiance_accuracy is not None else ''
@@ -190,6 +205,16 @@ def main(argv=None):
               f'with its kernel on disk, {first["path"]["empty"]:.2f} s with an empty cache')
     print(f'  time to reach net relMSE {net(err):.2e}: {t_equal:.1f} s  ->  '
           f'equal-error speedup {t_equal / secs:.1f}x (warm)')
+    if oidn:
+        print('\npath + OIDN (aov guides: albedo, normal; render and denoiser timed):')
+        for t, e, spp in oidn:
+            print(f'  {spp:5d} spp  {t:7.2f} s  relMSE {e:.2e}  net {net(e):.2e}')
+        print(f'  time to reach net relMSE {net(err):.2e}: {t_oidn:.1f} s  ->  '
+              f'equal-error speedup {t_oidn / secs:.1f}x (warm)'
+              + ('  (extrapolated: beyond the measured range)'
+                 if net(err) < min(net(c[1]) for c in oidn) else ''))
+    else:
+        print('\npath + OIDN: pyoidn not installed (pip install -e .[denoise])')
     print(f'\nwrote {out.relative_to(ROOT)}')
     return result
 

@@ -10,6 +10,8 @@ scale its film so that its longer side is ``res`` pixels, and render
   (2 for ``direct``; 3 where it has none),
 * ``path`` at the same ``max_depth`` given the same time (its spp from a
   warm timed render),
+* ``path`` + OIDN (:mod:`mi_splat.evaluation.denoise`) at that spp, where
+  ``pyoidn`` is installed (its time, render and denoiser, beside it),
 * a ``path`` reference at ``ref_spp`` (two cached halves: its own noise).
 
 Scored per scene: the brightness ratio (mean luminance against the
@@ -36,6 +38,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from .evaluation import denoise
 from .evaluation.metrics import relmse
 from .progress import progress
 from .reference import Reference, render_path
@@ -63,6 +66,9 @@ class Row:
     blurred: float = float('nan')
     path_blurred: float = float('nan')
     reference_noise: float = float('nan')
+    oidn_relmse: float = float('nan')       # path + OIDN at path_spp (where pyoidn is installed)
+    oidn_blurred: float = float('nan')
+    oidn_seconds: float = 0.0
     records: int = 0
     radiance_records: int = 0
     lights: list = dataclasses.field(default_factory=list)
@@ -223,6 +229,10 @@ def check_scene(path, res: int = 128, spp: int = 8, ref_spp: int = 1024, search=
     row.path_brightness = float(_luminance(ref_img).mean()) / bright
     row.relmse, row.path_relmse = relmse(img, r), relmse(ref_img, r)
     row.blurred, row.path_blurred = blurred_relmse(img, r), blurred_relmse(ref_img, r)
+    if denoise.available():
+        denoise.path_denoised(scene, 1, row.max_depth)                # (compiles)
+        oidn, row.oidn_seconds = denoise.path_denoised(scene, row.path_spp, row.max_depth, 9)
+        row.oidn_relmse, row.oidn_blurred = relmse(oidn, r), blurred_relmse(oidn, r)
     if not np.all(np.isfinite(img)):
         row.status, row.reason = 'failed', 'non-finite pixels in the image'
     else:
@@ -302,10 +312,11 @@ def index(rows: list, file: pathlib.Path, settings: dict) -> pathlib.Path:
              'has the lower relMSE at equal time.  Columns: brightness = mean luminance / '
              "the reference's; blurred = relMSE of 8 x 8 block means; the reference's own "
              'noise beside them.  Sheets: splat | path at equal time | reference | error '
-             'maps (splat, path).', '',
+             'maps (splat, path); path + OIDN: path at the same spp denoised (its time '
+             'beside it).', '',
              '| scene | size | depth | brightness (path) | relMSE splat / path | blurred '
-             'splat / path | ref. noise | verdict | splat s (first) | path spp | records | '
-             'lights |', '|' + '---|' * 12]
+             'splat / path | ref. noise | verdict | path + OIDN relMSE, blurred (s) | '
+             'splat s (first) | path spp | records | lights |', '|' + '---|' * 13]
     for r in ok:
         sheet = f'[{pathlib.Path(r.scene).stem}]({pathlib.Path(r.sheet).name})' if r.sheet \
             else pathlib.Path(r.scene).stem
@@ -313,7 +324,8 @@ def index(rows: list, file: pathlib.Path, settings: dict) -> pathlib.Path:
             f'| {sheet} | {r.size[0]}x{r.size[1]} | {r.max_depth} | {r.brightness:.3f} '
             f'({r.path_brightness:.3f}) | {r.relmse:.2e} / {r.path_relmse:.2e} | '
             f'{r.blurred:.2e} / {r.path_blurred:.2e} | {r.reference_noise:.1e} | '
-            f'**{r.verdict}** | {r.seconds:.2f} ({r.first_seconds:.1f}) | {r.path_spp} | '
+            f'**{r.verdict}** | {r.oidn_relmse:.2e}, {r.oidn_blurred:.2e} ({r.oidn_seconds:.2f}) | '
+            f'{r.seconds:.2f} ({r.first_seconds:.1f}) | {r.path_spp} | '
             f'{r.records} + {r.radiance_records} | {"; ".join(r.lights)} |')
     bad = [r for r in rows if r.status != 'ok']
     if bad:

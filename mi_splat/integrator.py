@@ -387,7 +387,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 # The glossy BSDFs of the scene, their HSH orders and BRDF tables
                 materials=GlossyMaterials.of(scene, s.hsh_order, s.max_hsh_order),
                 # Where each emitter's light goes (exact, sampled, cached)
-                routing=LightRouting(scene, s.direct_light, self._indirect_enabled),
+                routing=LightRouting(scene, s.direct_light, self._indirect_enabled,
+                                     s.hemisphere_samples),
                 record_settings=self.record_settings, path=self._path)
         self.context.scene = scene
         self._scene_key, self._scene_shapes = key, shapes

@@ -186,19 +186,34 @@ class EmitterSet:
 #              Environment maps: a smooth part and a peaked part
 # ----------------------------------------------------------------------------
 
-PEAK_RATIO = 20.0        # texels brighter than this times the mean radiance are peaked
-MIN_PEAK_SHARE = 0.01    # split only when the peaked texels carry this share of the power
+# A record's hemisphere rays see the smooth part of an environment map; the
+# part's relative variance per ray (cosine-weighted, averaged over normals)
+# over the rays' count is the relative variance of the record's estimate,
+# which interpolation spreads into low-frequency blotches.  The map is split
+# at the largest of PEAK_RATIOS (times its mean radiance) that brings that
+# below RECORD_RELVAR (docs/measurements.md, "Environment light without
+# blotches": museum.exr's windows between 3x and 20x its mean carry 55% of
+# its power; 20x left blurred errors 5-15x path's)
+PEAK_RATIOS = (64.0, 32.0, 16.0, 8.0, 6.0, 4.0, 3.0, 2.0, 1.5)
+RECORD_RELVAR = 2.5e-3
+MIN_PEAK_SHARE = 0.01    # a sun split off a sunsky carries at least this share of the power
 _LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+_POOLED_ROWS = 128       # the variance is estimated on the map pooled to at most this many rows
 
 
-def split_environment(scene: mi.Scene, emitter):
-    """An environment as a smooth part and a peaked part (a sun), so that the
-    records gather the smooth part and the peaked one is sampled per pixel:
-    a small bright source is what a record's few hundred rays resolve worst.
+def split_environment(scene: mi.Scene, emitter, record_rays: int = 512):
+    """An environment as a smooth part and a peaked part (a sun, bright
+    windows), so that the records gather the smooth part and the peaked one is
+    sampled per pixel: bright regions are what a record's ``record_rays``
+    rays resolve worst.
 
-    * ``envmap``: the peaked part is the texels brighter than
-      :data:`PEAK_RATIO` times the map's mean radiance (over solid angle);
-      the two parts are envmaps of complementary texels, so their bilinear
+    * ``envmap``: the peaked part is the texels brighter than the largest
+      ratio of :data:`PEAK_RATIOS` times the map's mean radiance (over solid
+      angle) for which the smooth part's relative variance per ray
+      (:func:`record_relvar`) over ``record_rays`` is at most
+      :data:`RECORD_RELVAR`; where none is, the ratio that lowers it most,
+      if it halves it (a smooth sky with a dim lower half stays whole).  The
+      two parts are envmaps of complementary texels, so their bilinear
       lookups sum to the original's exactly.
     * ``sunsky``: its sky and its sun, as two ``sunsky`` emitters with the
       other's scale at zero (kept only where they sum to the original, which
@@ -213,15 +228,27 @@ def split_environment(scene: mi.Scene, emitter):
         return None
     params = mi.traverse(emitter)
     data = np.array(params['data'])[:, 1:-1]      # (envmap pads one column each side)
-    h = data.shape[0]
     lum = data[..., :3] @ _LUMINANCE
+    h = lum.shape[0]
     solid = np.sin((np.arange(h) + 0.5) / h * np.pi)[:, None] * np.ones_like(lum)
-    mean = np.sum(lum * solid) / np.sum(solid)
-    peaked = lum > PEAK_RATIO * max(mean, 1e-30)
     power = np.sum(lum * solid)
-    share = float(np.sum((lum * solid)[peaked]) / power) if power > 0 else 0.0
-    if share < MIN_PEAK_SHARE:
+    mean = power / np.sum(solid)
+    bound = RECORD_RELVAR * record_rays
+    whole = record_relvar(lum)
+    if not power > 0 or whole <= bound:
         return None
+    best = None
+    for ratio in PEAK_RATIOS:
+        v = record_relvar(np.where(lum > ratio * mean, 0.0, lum))
+        if best is None or v < best[1]:
+            best = ratio, v
+        if v <= bound:
+            break
+    ratio, v = best
+    if v > bound and v > 0.5 * whole:
+        return None
+    peaked = lum > ratio * mean
+    share = float(np.sum((lum * solid)[peaked]) / power)
     to_world = _scalar_transform(params['to_world'])
     scale = float(np.array(params['scale']).ravel()[0])
 
@@ -231,7 +258,41 @@ def split_environment(scene: mi.Scene, emitter):
                           'to_world': to_world})
         e.set_scene(scene)
         return e
-    return part(~peaked), part(peaked), share, f'texels > {PEAK_RATIO:g}x the mean'
+    return part(~peaked), part(peaked), share, \
+        f'texels > {ratio:g}x the mean; records\' variance per ray {whole:.2f} -> {v:.2f}'
+
+
+def _normals() -> np.ndarray:
+    v = np.array([(x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1)
+                  if (x, y, z) != (0, 0, 0)], dtype=np.float64)
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def record_relvar(lum: np.ndarray) -> float:
+    """Relative variance per ray of a cosine-weighted estimate of the
+    irradiance from a lat-long radiance map ``lum`` (rows: polar angle), for
+    the 26 normals of a cube's faces, edges and corners, averaged with their
+    irradiance as weight: ``pi * int L^2 cos / (int L cos)^2 - 1``.  The map
+    is pooled to at most :data:`_POOLED_ROWS` rows first (L and L^2 pooled
+    apart, so a sun smaller than a pooled texel keeps its variance)."""
+    h, w = lum.shape
+    f = max(1, -(-h // _POOLED_ROWS))
+    hh, ww = h // f * f, w // f * f
+    solid = np.sin((np.arange(h) + 0.5) / h * np.pi)[:hh, None]
+
+    def pool(a):
+        return (a[:hh, :ww] * solid).reshape(hh // f, f, ww // f, f).sum(axis=(1, 3))
+    L1, L2 = pool(lum), pool(lum * lum)
+    sa = pool(np.ones_like(lum))
+    theta = (np.arange(hh // f) + 0.5) / (hh // f) * np.pi
+    phi = (np.arange(ww // f) + 0.5) / (ww // f) * 2 * np.pi
+    d = np.stack(np.broadcast_arrays(np.sin(theta)[:, None] * np.cos(phi)[None],
+                                     np.cos(theta)[:, None], np.sin(theta)[:, None]
+                                     * np.sin(phi)[None]), -1).reshape(-1, 3)
+    cos = np.maximum(d @ _normals().T, 0.0)                 # (texels, normals)
+    E1, E2, C = L1.ravel() @ cos, L2.ravel() @ cos, sa.ravel() @ cos
+    rel = E2 * C / np.maximum(E1, 1e-30) ** 2 - 1.0
+    return float(np.sum(rel * E1) / max(np.sum(E1), 1e-30))
 
 
 def _scalar_transform(transform) -> mi.ScalarTransform4f:
@@ -313,7 +374,8 @@ class LightRouting:
     samples for its next-event estimate (everything not exact: at the last
     vertex of a path nothing is cached)."""
 
-    def __init__(self, scene: mi.Scene, mode: str = 'auto', cache_enabled: bool = True):
+    def __init__(self, scene: mi.Scene, mode: str = 'auto', cache_enabled: bool = True,
+                 record_rays: int = 512):
         if mode not in MODES:
             raise ValueError(f"radiance_cache_splat: 'direct_light' must be one of "
                              f"{', '.join(repr(m) for m in MODES)}, got {mode!r}")
@@ -337,7 +399,7 @@ class LightRouting:
                     route('sampled', f'{len(deltas)} delta lights > {MAX_EXACT}: sampled'
                           if mode != 'sample' else "direct_light='sample'")
             elif is_environment(e) and cache_env:
-                split = split_environment(scene, e)
+                split = split_environment(scene, e, record_rays)
                 if split is None:
                     cached.append(e)
                     env_cached = e

@@ -483,3 +483,59 @@ def test_refinement_leaves_smooth_light_alone():
         imgs.append(np.array(mi.render(scene, integrator=integ, spp=4, seed=1)))
         assert integ.stats['direct_refined'] == 0
     assert np.array_equal(imgs[0], imgs[1])
+
+
+def sky_with_windows(width=128):
+    """A dim sky with eight bright windows (about 10x its mean radiance, 4% of
+    the sphere): museum.exr's case, where no texel passes 20x the mean but
+    the windows carry 40% of the power."""
+    h = width // 2
+    img = np.full((h, width, 3), 0.3, np.float32)
+    for k in range(8):
+        r0, c0 = 6 + (k % 2) * 14, 4 + k * (width // 8)
+        img[r0:r0 + 8, c0:c0 + 5] = 4.5
+    return mi.Bitmap(img)
+
+
+def test_record_variance_of_an_environment():
+    """record_relvar: zero for a constant map, unchanged by a scale, and the
+    windows' map is split at a ratio that brings it within the bound for the
+    records' rays (fewer rays: a lower ratio, more of the power sampled),
+    while a smooth sky, bright above and dim below, stays whole."""
+    flat = np.ones((32, 64))
+    assert abs(lights.record_relvar(flat)) < 1e-9
+    win = np.array(sky_with_windows()) @ lights._LUMINANCE
+    assert lights.record_relvar(3 * win) == pytest.approx(lights.record_relvar(win), rel=1e-9)
+    scene = lambda bitmap: mi.load_dict({'type': 'scene', 'e': {'type': 'envmap',  # noqa: E731
+                                                               'bitmap': bitmap}})
+    assert lights.split_environment(scene(sky_bitmap()), scene(sky_bitmap()).environment()) \
+        is None
+    s = scene(sky_with_windows())
+    shares = []
+    for rays in (512, 64):
+        smooth, peaked, share, what = lights.split_environment(s, s.environment(), rays)
+        rest = np.array(mi.traverse(smooth)['data'])[:, 1:-1, :3] @ lights._LUMINANCE
+        assert lights.record_relvar(rest) <= lights.RECORD_RELVAR * rays
+        shares.append(share)
+    assert 0.3 < shares[0] <= shares[1]
+
+
+def test_environment_windows_make_no_blotches():
+    """Under the windows' sky a ground plane with a post: the windows are
+    split off and sampled per pixel, and the image's error blurred over 8 x 8
+    pixels is at most twice `path`'s at the same spp (with the windows in the
+    records it was several times `path`'s: low-frequency blotches)."""
+    scene = mi.load_dict({
+        'type': 'scene', 'sky': {'type': 'envmap', 'bitmap': sky_with_windows()},
+        'ground': {'type': 'rectangle', 'to_world': T().scale(20), 'bsdf': diffuse()},
+        'post': {'type': 'cube', 'bsdf': diffuse(),
+                 'to_world': T().translate([0, 0, 1]) @ T().scale([0.3, 0.3, 1])},
+        'sensor': camera([0, -6, 3], [0, 0, 0.5], 64, up=(0, 0, 1))}, optimize=False)
+    integ = splat_integrator(hemisphere_samples=256)
+    img = np.array(mi.render(scene, integrator=integ, spp=16))
+    assert [r['route'] for r in integ.stats['lights']] == ['cached', 'sampled']
+    ref = path_image(scene, 2048)
+    pth = path_image(scene, 16, seed=9)
+    err = lambda a: np.mean((blurred(a, 8) - blurred(ref, 8)) ** 2)  # noqa: E731
+    assert abs(img.mean() - ref.mean()) < 0.02 * ref.mean()
+    assert err(img) < 2 * err(pth)

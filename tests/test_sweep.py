@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from conftest import ROOT, SCENES, VARIANT
-from mi_splat.evaluation import sweep
+from mi_splat.evaluation import denoise, sweep
 from mi_splat.evaluation.metrics import equal_error_time
 
 
@@ -25,19 +25,23 @@ def test_sweep_small(tmp_path):
                                reference_spp=512)
     result = sweep.run_sweep(SCENES / 'cornell_box.xml', 48, config, show_progress=False,
                              cache_dir=tmp_path / 'refs')
-    assert len(result.rows) == 2 + 3
+    denoised = 3 if denoise.available() else 0
+    assert len(result.rows) == 2 + 3 + denoised
     for r in result.rows:
         assert r['seconds'] > 0 and r['compile_seconds'] >= 0
         assert np.isfinite(r['relmse']) and 0 <= r['flip'] <= 1
     path = sorted((r for r in result.rows if r['method'] == 'path'), key=lambda r: r['spp'])
     assert path[0]['relmse'] > path[-1]['relmse']          # path converges
-    splat = {r['accuracy']: r for r in result.rows if r['method'] != 'path'}
+    splat = {r['accuracy']: r for r in result.rows if r['method'] == 'radiance_cache_splat'}
     assert splat[0.1]['records'] > splat[0.5]['records']
     for r in result.speedups():
         assert r['path_seconds'] > 0 and np.isfinite(r['speedup'])
+        assert not denoised or (r['oidn_seconds'] > 0 and np.isfinite(r['speedup_oidn']))
+    # (path + OIDN's own accuracy: tests/test_denoise.py; at 48 px it
+    # blurs more than it removes)
     sweep.write_csv(result, tmp_path / 'out.csv')
     rows = list(csv.DictReader(open(tmp_path / 'out.csv')))
-    assert len(rows) == 5 and set(sweep.FIELDS) == set(rows[0])
+    assert len(rows) == 5 + denoised and set(sweep.FIELDS) == set(rows[0])
     sweep.plot(result, tmp_path / 'chart.png')
     assert (tmp_path / 'chart.png').stat().st_size > 1000
     assert 'speedup' in sweep.summary(result)

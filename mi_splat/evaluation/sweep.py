@@ -11,6 +11,9 @@ row carries the reference's own noise (``reference_noise``) and the relMSE
 less it (``relmse_net``), on which the equal-error speedups are computed.
 With ``budget`` each splat configuration also gets its error budget
 (:mod:`mi_splat.evaluation.budget`), in columns ``budget_<part>``.
+Where ``pyoidn`` is installed, ``path`` + OIDN (:mod:`mi_splat.evaluation.
+denoise`, the denoiser's time included) is rendered at the same spp as
+``path``, method ``'path+oidn'``, with its own equal-error speedups.
 """
 
 from __future__ import annotations
@@ -27,7 +30,10 @@ import numpy as np
 
 from ..progress import progress
 from ..reference import load_scene, reference
+from . import denoise
 from .metrics import equal_error_time, flip, relmse
+
+DENOISED = 'path+oidn'
 
 BUDGET_PARTS = ('direct', 'records', 'edges', 'interpolation')
 FIELDS = ('method', 'accuracy', 'hemisphere_samples', 'spp', 'emitter_samples', 'seconds',
@@ -45,6 +51,7 @@ class SweepConfig:
     reference_spp: int = 2048
     budget: bool = False
     first: bool = False          # each configuration's first render in a new process
+    denoised: bool = True        # path + OIDN at path_spp too (where pyoidn is installed)
 
 
 @dataclass
@@ -53,19 +60,24 @@ class SweepResult:
     reference: np.ndarray | None = None
     images: dict = field(default_factory=dict)   # (method, key) -> image
 
-    def path_curve(self):
-        return [(r['seconds'], r['relmse_net']) for r in self.rows if r['method'] == 'path']
+    def path_curve(self, method: str = 'path'):
+        return [(r['seconds'], r['relmse_net']) for r in self.rows if r['method'] == method]
 
     def speedups(self):
         """Per splat row: seconds ``path`` needs for the same relMSE (less the
-        reference's noise), and the ratio."""
-        curve = self.path_curve()
+        reference's noise), and the ratio; the same against ``path`` + OIDN
+        where the sweep has it (``oidn_seconds``, ``speedup_oidn``)."""
+        curve, denoised = self.path_curve(), self.path_curve(DENOISED)
         out = []
         for r in self.rows:
             if r['method'] != 'radiance_cache_splat':
                 continue
             t = equal_error_time(curve, r['relmse_net'])
-            out.append({**r, 'path_seconds': t, 'speedup': t / r['seconds']})
+            row = {**r, 'path_seconds': t, 'speedup': t / r['seconds']}
+            if denoised:
+                t = equal_error_time(denoised, r['relmse_net'])
+                row.update(oidn_seconds=t, speedup_oidn=t / r['seconds'])
+            out.append(row)
         return out
 
 
@@ -97,8 +109,10 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
                                            config.emitter_samples, config.accuracies))
     jobs = [('radiance_cache_splat', c) for c in splat_configs] + \
            [('path', spp) for spp in config.path_spp]
+    if config.denoised and denoise.available():
+        jobs += [(DENOISED, spp) for spp in config.path_spp]
     path = mi.load_dict({'type': 'path', 'max_depth': 3})
-    path_compile = None
+    path_compile, compiled = None, {}
     for method, c in progress(jobs, desc=f'sweep {scene_file.stem}', enabled=show_progress):
         if method == 'path':
             spp = c
@@ -108,6 +122,16 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
             img, secs = timed_render(scene, path, spp, seed=2)
             cold = secs + path_compile
             row = dict(method='path', accuracy='', hemisphere_samples='', spp=spp,
+                       emitter_samples='', records='', rays='')
+            key = spp
+        elif method == DENOISED:
+            spp = c
+            if DENOISED not in compiled:
+                _, cold = denoise.path_denoised(scene, 1)
+                compiled[DENOISED] = max(0.0, cold - denoise.path_denoised(scene, 1)[1])
+            img, secs = denoise.path_denoised(scene, spp, seed=2)
+            cold = secs + compiled[DENOISED]
+            row = dict(method=DENOISED, accuracy='', hemisphere_samples='', spp=spp,
                        emitter_samples='', records='', rays='')
             key = spp
         else:
@@ -173,7 +197,12 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
     metric = 'relmse_net' if metric == 'relmse' else metric
     ax.plot([r['seconds'] for r in path_rows], [r[metric] for r in path_rows], 'k-o',
             label='path (max_depth=3), spp ' + ','.join(str(r['spp']) for r in path_rows))
-    first = all(r.get('first_seconds') for r in result.rows)
+    denoised = sorted((r for r in result.rows if r['method'] == DENOISED),
+                      key=lambda r: r['seconds'])
+    if denoised:
+        ax.plot([r['seconds'] for r in denoised], [r[metric] for r in denoised], 'k--^',
+                mfc='none', label='path + OIDN (albedo, normal guides; denoiser timed)')
+    first = all(r.get('first_seconds') for r in result.rows if r['method'] != DENOISED)
     if first and path_rows:
         ax.plot([r['first_seconds'] for r in path_rows], [r[metric] for r in path_rows], 'k:o',
                 mfc='none', label='path, first render in a new process')
@@ -213,14 +242,17 @@ def summary(result: SweepResult) -> str:
     lines = [f'relMSE against the reference; its own noise ({noise:.2e}) is subtracted '
              'for the equal-error speedups',
              f"{'method':<22}{'a':>6}{'rays':>6}{'spp':>5}{'light':>6}{'sec':>8}"
-             f"{'relMSE':>10}{'FLIP':>8}{'records':>9}{'path s':>9}{'speedup':>9}"]
+             f"{'relMSE':>10}{'FLIP':>8}{'records':>9}{'path s':>9}{'speedup':>9}"
+             f"{'OIDN s':>9}{'speedup':>9}"]
     for r in result.speedups():
+        oidn = f"{r['oidn_seconds']:>9.2f}{r['speedup_oidn']:>8.1f}x" if 'oidn_seconds' in r \
+            else ''
         lines.append(f"{'radiance_cache_splat':<22}{r['accuracy']:>6}{r['hemisphere_samples']:>6}"
                      f"{r['spp']:>5}{r['emitter_samples']:>6}{r['seconds']:>8.2f}"
                      f"{r['relmse']:>10.2e}{r['flip']:>8.4f}{r['records']:>9}"
-                     f"{r['path_seconds']:>9.2f}{r['speedup']:>8.1f}x")
+                     f"{r['path_seconds']:>9.2f}{r['speedup']:>8.1f}x{oidn}")
     for r in result.rows:
-        if r['method'] == 'path':
-            lines.append(f"{'path':<22}{'':>6}{'':>6}{r['spp']:>5}{'':>6}{r['seconds']:>8.2f}"
+        if r['method'] in ('path', DENOISED):
+            lines.append(f"{r['method']:<22}{'':>6}{'':>6}{r['spp']:>5}{'':>6}{r['seconds']:>8.2f}"
                          f"{r['relmse']:>10.2e}{r['flip']:>8.4f}")
     return '\n'.join(lines)
