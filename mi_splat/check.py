@@ -129,9 +129,8 @@ def _load(path: pathlib.Path, search: list, spp: int, res: int):
     resolver (restored after).  A ``$spp`` or ``$res`` the file uses without
     a ``<default>`` is given ``spp`` or ``res`` (other undefined parameters:
     the scene is refused, naming them)."""
-    thread = mi.Thread.thread()
-    saved = mi.FileResolver(thread.file_resolver())
-    fr = thread.file_resolver()
+    fr = mi.file_resolver()
+    saved = [str(p) for p in fr]
     for d in [path.resolve().parent] + [pathlib.Path(s).resolve() for s in search]:
         fr.append(str(d))
     known = {'spp': spp, 'res': res, 'resx': res, 'resy': res}
@@ -146,7 +145,9 @@ def _load(path: pathlib.Path, search: list, spp: int, res: int):
                     raise
                 args[m.group(1)] = known[m.group(1)]
     finally:
-        thread.set_file_resolver(saved)
+        fr.clear()
+        for p in saved:
+            fr.append(p)
 
 
 def _resize(scene, res: int) -> tuple:

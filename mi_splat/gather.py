@@ -71,8 +71,10 @@ class RecordGrid:
         lane = dr.arange(mi.UInt32, 8 * K)
         rec = lane // 8
         corner = lane - rec * 8
-        level = dr.gather(mi.UInt32, mi.UInt32(lvl), rec)
-        h = h0 * dr.power(2.0, mi.Float(level))
+        level = dr.gather(mi.UInt32, jit.host(mi.UInt32, lvl), rec)
+        # (h0 follows the records: a kernel input, else every render's
+        # records made this kernel, and the gathers', new ones)
+        h = jit.one(mi.Float, h0) * dr.power(2.0, mi.Float(level))
         p = dr.gather(mi.Point3f, records.p, rec)
         rr = dr.gather(mi.Float, jit.host(mi.Float, np.nan_to_num(r, nan=-1.0).astype(np.float32)), rec)
         ok = rr > 0
@@ -90,7 +92,7 @@ class RecordGrid:
         dr.eval(count, slot)
         start = np.zeros(table + 1, np.uint32)
         start[1:] = np.cumsum(np.array(count), dtype=np.uint64).astype(np.uint32)
-        start = mi.UInt32(start)
+        start = jit.host(mi.UInt32, start)
         index = dr.gather(mi.UInt32, start, key, ok) + slot
         n = int(start[table])
         out = [dr.full(mi.UInt32, EMPTY, n), dr.zeros(mi.Int32, n), dr.zeros(mi.Int32, n),

@@ -103,3 +103,20 @@ def test_a_render_that_differs_in_a_value_compiles_nothing():
     mi.render(scene, integrator=base, spp=2, seed=3)
     compiled['light'] = base.stats['jit']['compiled']
     assert compiled == dict.fromkeys(compiled, 0)
+
+
+def test_traced_lobes_compile_nothing_at_another_seed():
+    """A glass sphere (traced lobes, gathers of the records where they
+    lead, the traced refinement): after two renders, renders at other seeds
+    compile no kernel (the records' grid cell size is an input)."""
+    from test_materials import sphere_scene
+    gc.collect()
+    scene = sphere_scene({'type': 'dielectric'})
+    integ = splat_integrator(max_depth=6, hemisphere_samples=64)
+    compiled = []
+    for seed in range(4):
+        integ.clear_cache()
+        mi.render(scene, integrator=integ, spp=4, seed=seed)
+        compiled.append(integ.stats['jit']['compiled'])
+    assert integ.stats['traced_refined'] > 0
+    assert compiled[2:] == [0, 0], compiled
