@@ -66,6 +66,8 @@ class Row:
     blurred: float = float('nan')
     path_blurred: float = float('nan')
     reference_noise: float = float('nan')
+    same_spp_relmse: float = float('nan')   # path at the splat's spp
+    same_spp_blurred: float = float('nan')
     oidn_relmse: float = float('nan')       # path + OIDN at path_spp (where pyoidn is installed)
     oidn_blurred: float = float('nan')
     oidn_seconds: float = 0.0
@@ -199,8 +201,20 @@ def check_scene(path, res: int = 128, spp: int = 8, ref_spp: int = 1024, search=
             _first_line(e)
         return row
     _, row.max_depth = integrator_depth(scene)
-    row.size = _resize(scene, res)
+    _resize(scene, res)
+    return score_scene(scene, row, spp, lambda: _reference(path, scene, row, ref_spp,
+                                                           cache_dir), out_dir, params)
+
+
+def score_scene(scene, row: Row, spp: int, reference, out_dir=None, params=None,
+                denoised: bool = True) -> Row:
+    """The renders and scores of ``check`` for a loaded ``scene`` (its film
+    at the size wanted; ``row`` names it and holds its ``max_depth``):
+    ``reference()`` gives its :class:`Reference`, the contact sheet goes to
+    ``out_dir`` as ``<stem of row.scene>.png``; ``denoised``: path + OIDN
+    too, where ``pyoidn`` is installed."""
     row.spp = spp
+    row.size = tuple(int(v) for v in scene.sensors()[0].film().size())
     try:
         splat = mi.load_dict({'type': 'radiance_cache_splat', 'max_depth': row.max_depth,
                               **(params or {})})
@@ -218,11 +232,11 @@ def check_scene(path, res: int = 128, spp: int = 8, ref_spp: int = 1024, search=
     # path at equal time (its spp from a warm timed render at spp)
     pth = mi.load_dict({'type': 'path', 'max_depth': row.max_depth})
     mi.render(scene, integrator=pth, spp=1, seed=7)
-    _, t = _timed(lambda: mi.render(scene, integrator=pth, spp=spp, seed=8))
+    same, t = _timed(lambda: mi.render(scene, integrator=pth, spp=spp, seed=8))
     row.path_spp = max(1, int(round(spp * row.seconds / max(t, 1e-9))))
     ref_img, row.path_seconds = _timed(lambda: mi.render(scene, integrator=pth,
                                                          spp=row.path_spp, seed=9))
-    ref = _reference(path, scene, row, ref_spp, cache_dir)
+    ref = reference()
     row.reference_noise = ref.noise()
     r = ref.image
     bright = max(float(_luminance(r).mean()), 1e-30)
@@ -230,7 +244,8 @@ def check_scene(path, res: int = 128, spp: int = 8, ref_spp: int = 1024, search=
     row.path_brightness = float(_luminance(ref_img).mean()) / bright
     row.relmse, row.path_relmse = relmse(img, r), relmse(ref_img, r)
     row.blurred, row.path_blurred = blurred_relmse(img, r), blurred_relmse(ref_img, r)
-    if denoise.available():
+    row.same_spp_relmse, row.same_spp_blurred = relmse(same[..., :3], r), blurred_relmse(same, r)
+    if denoised and denoise.available():
         denoise.path_denoised(scene, 1, row.max_depth)                # (compiles)
         oidn, row.oidn_seconds = denoise.path_denoised(scene, row.path_spp, row.max_depth, 9)
         row.oidn_relmse, row.oidn_blurred = relmse(oidn, r), blurred_relmse(oidn, r)
@@ -239,8 +254,8 @@ def check_scene(path, res: int = 128, spp: int = 8, ref_spp: int = 1024, search=
     else:
         row.status = 'ok'
     if out_dir is not None:
-        row.sheet = str(contact_sheet(pathlib.Path(out_dir) / f'{path.stem}.png',
-                                      img, ref_img, r))
+        sheet = pathlib.Path(out_dir) / f'{pathlib.Path(row.scene).stem}.png'
+        row.sheet = str(contact_sheet(sheet, img, ref_img, r))
     return row
 
 
