@@ -200,6 +200,9 @@ def check_scene(path, res: int = 128, spp: int = 8, ref_spp: int = 1024, search=
         row.status, row.reason = 'refused', 'does not load in ' + mi.variant() + ': ' + \
             _first_line(e)
         return row
+    if not scene.sensors():
+        row.status, row.reason = 'refused', 'the scene has no sensor (an include file?)'
+        return row
     _, row.max_depth = integrator_depth(scene)
     _resize(scene, res)
     return score_scene(scene, row, spp, lambda: _reference(path, scene, row, ref_spp,
@@ -239,9 +242,8 @@ def score_scene(scene, row: Row, spp: int, reference, out_dir=None, params=None,
     ref = reference()
     row.reference_noise = ref.noise()
     r = ref.image
-    bright = max(float(_luminance(r).mean()), 1e-30)
-    row.brightness = float(_luminance(img).mean()) / bright
-    row.path_brightness = float(_luminance(ref_img).mean()) / bright
+    row.brightness = _ratio(_luminance(img).mean(), _luminance(r).mean())
+    row.path_brightness = _ratio(_luminance(ref_img).mean(), _luminance(r).mean())
     row.relmse, row.path_relmse = relmse(img, r), relmse(ref_img, r)
     row.blurred, row.path_blurred = blurred_relmse(img, r), blurred_relmse(ref_img, r)
     row.same_spp_relmse, row.same_spp_blurred = relmse(same[..., :3], r), blurred_relmse(same, r)
@@ -257,6 +259,12 @@ def score_scene(scene, row: Row, spp: int, reference, out_dir=None, params=None,
         sheet = pathlib.Path(out_dir) / f'{pathlib.Path(row.scene).stem}.png'
         row.sheet = str(contact_sheet(sheet, img, ref_img, r))
     return row
+
+
+def _ratio(a, b) -> float:
+    """a / b, 1 where both are 0 (a black scene renders right black)."""
+    a, b = float(a), float(b)
+    return 1.0 if a == b == 0 else a / b if b > 0 else float('inf')
 
 
 def _reference(path, scene, row, ref_spp, cache_dir) -> Reference:

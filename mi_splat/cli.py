@@ -166,9 +166,30 @@ def main(argv=None) -> int:
         return 1
 
 
+class _StderrAppender:
+    """Mitsuba's log on stderr (``--json``: stdout is the JSON alone)."""
+
+    @staticmethod
+    def install():
+        import mitsuba as mi
+
+        class Appender(mi.Appender):
+            def append(self, level, text):
+                print(text, file=sys.stderr)
+
+            def log_progress(self, progress, name, formatted, eta, ptr=None):
+                pass
+        logger = mi.logger()
+        logger.clear_appenders()
+        _StderrAppender.appender = Appender()       # (kept alive)
+        logger.add_appender(_StderrAppender.appender)
+
+
 def _check(args) -> int:
     from . import check
 
+    if args.json:
+        _StderrAppender.install()
     rows = check.run(args.targets, res=args.res, spp=args.spp, ref_spp=args.ref_spp,
                      search=args.search, out_dir=args.out, show_progress=not args.json)
     if args.json:

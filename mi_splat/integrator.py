@@ -499,8 +499,7 @@ def _join_stats(parts: list) -> dict:
     last = parts[-1]
     out = dict(last)
     for key in ('new_records', 'new_radiance_records', 'uncovered', 'rays', 'samples',
-                'splat_pairs', 'invalid_samples', 'direct_refined', 'traced_refined',
-                'direct_light_only'):
+                'splat_pairs', 'invalid_samples', 'direct_refined', 'direct_light_only'):
         out[key] = sum(p[key] for p in parts)
     out['passes'] = max(p['passes'] for p in parts)
     out['converged'] = out['uncovered'] == 0

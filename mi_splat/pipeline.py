@@ -56,7 +56,6 @@ class RenderStats(TypedDict):
     seconds: dict               # per stage (StageTimer.STAGES) and 'total'
     invalid_samples: int        # samples (and direct-light rays) with NaN or negative light
     direct_refined: int         # pixels whose direct light got more rays (direct_refine)
-    traced_refined: int         # samples whose traced lobes got more BSDF samples (trace_refine)
     direct_light_only: int      # direct-light rays estimated by light samples alone: diffuse
                                 # lobes far from every emitter (no BSDF sample)
     direct_supersampling: int   # the direct light's camera rays per sample (its 'auto' resolved)
@@ -257,8 +256,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     with timer('direct'):
         Ld = _direct(ctx, settings, sensor, grid, seed, counters)
     with timer('traced'):
-        Lt, traced_rays, traced_refined = _traced(ctx, settings, kinds, sampler, gb, grid,
-                                                  glossy)
+        Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, grid, glossy)
     with timer('compose'):
         # combine, and develop into the output's rows (one kernel with a box filter)
         layers = _compose(gb, cached, Ld, Lt, output.names)
@@ -267,7 +265,6 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
 
     stats = _stats(ctx, settings, runs, placed, grid, traced_rays, Ld.refined, timer, glossy,
                    counters.read())
-    stats['traced_refined'] = traced_refined
     if stats['invalid_samples']:
         mi.Log(mi.LogLevel.Warn,
                f'radiance_cache_splat: {stats["invalid_samples"]} samples with non-finite or '
@@ -369,10 +366,10 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
     """Glossy and specular reflection of indirect light at samples whose
     lobe is too sharp for the cache (``gb.traced``), by BSDF sampling."""
     if not (glossy and ctx.materials.traced):
-        return mi.Color3f(0.0), 0, 0
+        return mi.Color3f(0.0), 0
     count = int(dr.count(gb.traced)[0])
     if count == 0:
-        return mi.Color3f(0.0), 0, 0
+        return mi.Color3f(0.0), 0
 
     cache_lookup, chain_rays = None, 0
     irradiance = [k for k in kinds if k.name == 'irradiance']
@@ -385,51 +382,15 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
     def incident(s, ray, active):
         return chain_radiance(ctx.scene, ctx.routing, s, ray,
                               ctx.record_settings.extra_bounces, ctx.path, cache_lookup, active)
-    def trace(active, samples):
-        # every lobe but the diffuse reflection records serve; every lobe of a
-        # BSDF traced whole
-        L = direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, active & ~gb.whole,
-                                samples, incident)
-        if dr.any(gb.whole):
-            L += direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, active & gb.whole,
-                                     samples, incident, mi.BSDFFlags.All)
-        return L
-    ts = settings.trace_samples
-    Lt = trace(gb.traced, ts)
+    # every lobe but the diffuse reflection records serve; every lobe of a
+    # BSDF traced whole
+    Lt = direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.traced & ~gb.whole,
+                             settings.trace_samples, incident)
+    if dr.any(gb.whole):
+        Lt += direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.whole,
+                                  settings.trace_samples, incident, mi.BSDFFlags.All)
     dr.eval(Lt)
-    rays = count * ts * 2 + chain_rays
-    # Samples where the traced light varies (glass, mirrors, metals: their
-    # paths beyond) get REFINE_FACTOR times the BSDF samples: the pixels
-    # whose traced light has a relative variance over trace_refine, from
-    # the pixel's own samples (as the direct light's refinement)
-    noisy = _noisy_traced(Lt, gb.traced, grid, settings.trace_refine)
-    refined = int(dr.count(noisy)[0]) if noisy is not None else 0
-    if refined:
-        F = direct.REFINE_FACTOR
-        more = trace(noisy, ts * (F - 1))
-        Lt = dr.select(noisy, (Lt + (F - 1) * more) * jit.one(mi.Float, 1.0 / F), Lt)
-        dr.eval(Lt)
-        rays += refined * ts * (F - 1) * 2
-    return mi.Color3f(Lt), rays, refined
-
-
-def _noisy_traced(Lt, traced, grid, bound: float):
-    """Per sample: whether its pixel's traced light is noisy (the relative
-    variance of the pixel's mean over its ``spp`` samples, luminance, above
-    ``bound``: :func:`mi_splat.direct.noisy_pixels`); None where it cannot
-    be told (one sample per pixel, ``bound`` 0)."""
-    if not bound or grid.spp < 2:
-        return None
-    pixel = jit.Divisor(grid.spp).div(dr.arange(mi.UInt32, grid.count))
-    lum = dr.select(traced, mi.luminance(Lt), 0.0)
-    pixels = grid.width * grid.height
-    total, total_sq = dr.zeros(mi.Float, pixels), dr.zeros(mi.Float, pixels)
-    dr.scatter_reduce(dr.ReduceOp.Add, total, lum, pixel, traced)
-    dr.scatter_reduce(dr.ReduceOp.Add, total_sq, dr.square(lum), pixel, traced)
-    noisy = direct.noisy_pixels(total, total_sq, grid.spp, bound)
-    out = traced & dr.gather(mi.Bool, noisy, pixel)
-    dr.eval(out)
-    return out
+    return mi.Color3f(Lt), count * settings.trace_samples * 2 + chain_rays
 
 
 def _chain_records(ctx, settings, kind, sampler, gb, grid) -> int:

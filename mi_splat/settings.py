@@ -291,16 +291,12 @@ PARAMETERS = (
         "every glossy BSDF.")),
     Param('max_hsh_order', int, 10, lo=1, hi=hsh.MAX_ORDER, doc=(
         "Highest order ``'auto'`` may choose (the paper uses up to 10).")),
-    Param('trace_samples', int, 1, lo=1, doc=(
+    Param('trace_samples', int, 4, lo=1, doc=(
         "BSDF samples per pixel sample for glossy lobes too sharp for the cache, and for "
         "specular (delta) reflection: their indirect light is traced rather than "
-        "interpolated.")),
-    Param('trace_refine', float, 2e-3, lo=0.0, doc=(
-        "Adaptive sampling of the traced lobes: the samples of a pixel whose traced light "
-        "(glass, mirrors, metals and what lies beyond them) has a relative variance "
-        "Var / (N (mean^2 + 0.01)) over its N samples above this get 3 times "
-        "``trace_samples`` more BSDF samples (``stats['traced_refined']`` counts the "
-        "samples). 0 turns it off; one sample per pixel cannot tell.")),
+        "interpolated. 4 (1 before) from the documentation scenes at 128 px and equal time: "
+        "the error of glass, metals and coatings 7-70% lower for 5-60% more time; adaptive "
+        "refinement of the noisy pixels lost to it (docs/measurements.md).")),
     Param('chain_records', bool, False, doc=(
         "With ``chain_gather``: also place records where traced lobes lead and no "
         "record reaches (in passes, as for the image), so that the gathers find records "

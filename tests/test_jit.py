@@ -107,8 +107,8 @@ def test_a_render_that_differs_in_a_value_compiles_nothing():
 
 def test_traced_lobes_compile_nothing_at_another_seed():
     """A glass sphere (traced lobes, gathers of the records where they
-    lead, the traced refinement): after two renders, renders at other seeds
-    compile no kernel (the records' grid cell size is an input)."""
+    lead): after two renders, renders at other seeds compile no kernel (the
+    records' grid cell size is an input)."""
     from test_materials import sphere_scene
     gc.collect()
     scene = sphere_scene({'type': 'dielectric'})
@@ -118,5 +118,4 @@ def test_traced_lobes_compile_nothing_at_another_seed():
         integ.clear_cache()
         mi.render(scene, integrator=integ, spp=4, seed=seed)
         compiled.append(integ.stats['jit']['compiled'])
-    assert integ.stats['traced_refined'] > 0
     assert compiled[2:] == [0, 0], compiled

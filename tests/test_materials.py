@@ -133,24 +133,19 @@ def test_materials_name_what_is_traced_and_why():
     assert np.abs(np.array(gb.rho).T[on_sphere]).max() == 0
 
 
-def test_traced_lobes_get_samples_where_they_vary():
-    """A glass sphere: the samples of pixels whose traced light varies get
-    3x more BSDF samples (trace_refine), the sphere's mean stays path's, and
-    its error against path falls well below that of the same render without
-    the refinement."""
+def test_traced_lobes_converge_with_their_samples():
+    """A glass sphere: with 4 BSDF samples per image sample for its traced
+    lobes (the default) its mean stays path's and its error against path
+    falls well below that of one sample (trace_samples)."""
     scene = sphere_scene({'type': 'dielectric'})
     mask = sphere_pixels(scene)
     ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 6}),
                              spp=2048, seed=2))
-    err, refined = {}, {}
-    for bound in (0.0, 2e-3):
-        imgs = []
-        for seed in (1, 2):
-            integ = splat_integrator(max_depth=6, accuracy=0.2, trace_refine=bound)
-            imgs.append(np.array(mi.render(scene, integrator=integ, spp=8, seed=seed)))
-            refined[bound] = integ.stats['traced_refined']
-        img = np.mean(imgs, axis=0)
-        assert img[mask].mean() == pytest.approx(ref[mask].mean(), rel=0.03)
-        err[bound] = np.mean([np.mean((i[mask] - ref[mask]) ** 2) for i in imgs])
-    assert refined[0.0] == 0 and refined[2e-3] > 0.2 * mask.sum() * 8
-    assert err[2e-3] < 0.6 * err[0.0]
+    err = {}
+    for samples in (1, 4):
+        imgs = [np.array(mi.render(scene, integrator=splat_integrator(
+            max_depth=6, accuracy=0.2, trace_samples=samples), spp=8, seed=seed))
+            for seed in (1, 2)]
+        assert np.mean(imgs, axis=0)[mask].mean() == pytest.approx(ref[mask].mean(), rel=0.03)
+        err[samples] = np.mean([np.mean((i[mask] - ref[mask]) ** 2) for i in imgs])
+    assert err[4] < 0.6 * err[1]

@@ -1,10 +1,13 @@
 """``path`` + Intel Open Image Denoise: the competitor a user would pick.
 
-One render of Mitsuba's ``aov`` integrator around ``path`` gives the noisy
-image and its guides (the first hit's albedo and shading normal, each pixel
-averaged over its samples, as OIDN's documentation asks for), and
-``pyoidn.denoise`` (CPU, ``hdr=True``, quality ``high``) filters it.  The
-time of both is the method's time.  ``pyoidn`` is an optional extra
+``path`` renders the noisy image; Mitsuba's ``aov`` integrator (alone)
+renders its guides, the first hit's albedo and shading normal averaged over
+``min(spp, GUIDE_SPP)`` samples per pixel (OIDN wants them anti-aliased as
+the image is); ``pyoidn.denoise`` (CPU, ``hdr=True``, quality ``high``)
+filters it.  The time of all three is the method's time.  (An ``aov``
+integrator wrapped around ``path`` gives the guides in the same render but
+took twice ``path``'s time at 1000², Sibenik: guides apart are the stronger
+competitor.)  ``pyoidn`` is an optional extra
 (``pip install mi_splat[denoise]``); :func:`available` says whether it is
 installed, and every chart and benchmark leaves the column out where not.
 """
@@ -18,6 +21,7 @@ import mitsuba as mi
 import numpy as np
 
 GUIDES = 'albedo:albedo,nn:sh_normal'
+GUIDE_SPP = 16
 
 
 def available() -> bool:
@@ -36,16 +40,17 @@ def denoise(color, albedo=None, normal=None) -> np.ndarray:
     return np.asarray(pyoidn.denoise(f(color), f(albedo), f(normal), hdr=True))
 
 
-def path_denoised(scene: mi.Scene, spp: int, max_depth: int = 3, seed: int = 0,
-                  integrator: dict | None = None) -> tuple:
+def path_denoised(scene: mi.Scene, spp: int, max_depth: int = 3, seed: int = 0) -> tuple:
     """``path`` at ``spp`` with its guides, denoised.  Returns ``(image,
-    seconds)``: the time of the render (evaluated) and of the denoiser."""
-    inner = integrator or {'type': 'path', 'max_depth': max_depth}
-    aov = mi.load_dict({'type': 'aov', 'aovs': GUIDES, 'integrator': inner})
+    seconds)``: the time of both renders (evaluated) and of the denoiser."""
+    path = mi.load_dict({'type': 'path', 'max_depth': max_depth})
+    aov = mi.load_dict({'type': 'aov', 'aovs': GUIDES})
     dr.sync_thread()
     t = time.perf_counter()
-    img = np.array(mi.render(scene, integrator=aov, spp=spp, seed=seed), dtype=np.float32)
-    nn = img[..., 6:9]
+    img = np.array(mi.render(scene, integrator=path, spp=spp, seed=seed), dtype=np.float32)
+    guides = np.array(mi.render(scene, integrator=aov, spp=min(spp, GUIDE_SPP), seed=seed + 1),
+                      dtype=np.float32)
+    nn = guides[..., -3:]
     normal = nn / np.maximum(np.linalg.norm(nn, axis=-1, keepdims=True), 1e-8)
-    out = denoise(img[..., :3], np.clip(img[..., 3:6], 0.0, 1.0), normal)
+    out = denoise(img[..., :3], np.clip(guides[..., -6:-3], 0.0, 1.0), normal)
     return out, time.perf_counter() - t
