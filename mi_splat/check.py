@@ -41,7 +41,7 @@ import numpy as np
 from .evaluation import denoise
 from .evaluation.metrics import relmse
 from .progress import progress
-from .reference import Reference, render_path
+from .reference import Reference, cached_halves, render_path
 
 BLOCK = 8                # pixels per side of the blocks of the blurred error
 
@@ -274,15 +274,9 @@ def _reference(path, scene, row, ref_spp, cache_dir) -> Reference:
     cache = pathlib.Path(cache_dir or DEFAULT_DIR) / 'check'
     key = reference_key(path, max(row.size), ref_spp, row.max_depth)
     files = [cache / f'{path.stem}_{row.size[0]}x{row.size[1]}_{key}_{h}.exr' for h in 'ab']
-    halves = []
-    for i, f in enumerate(files):
-        if f.exists():
-            halves.append(np.array(mi.Bitmap(str(f)), dtype=np.float32)[..., :3])
-            continue
-        img = render_path(scene, max(1, ref_spp // 2), row.max_depth, seed=11 + i)[..., :3]
-        cache.mkdir(parents=True, exist_ok=True)
-        mi.Bitmap(np.ascontiguousarray(img)).write(str(f))
-        halves.append(img)
+    halves = cached_halves(files, lambda i: render_path(scene, max(1, ref_spp // 2),
+                                                        row.max_depth, seed=11 + i)[..., :3])
+    halves = [h[..., :3] for h in halves]
     return Reference(halves[0], halves[1], ref_spp)
 
 

@@ -166,30 +166,30 @@ def main(argv=None) -> int:
         return 1
 
 
-class _StderrAppender:
+_APPENDERS = []      # (a Python appender must outlive its registration)
+
+
+def _log_to_stderr():
     """Mitsuba's log on stderr (``--json``: stdout is the JSON alone)."""
+    import mitsuba as mi
 
-    @staticmethod
-    def install():
-        import mitsuba as mi
+    class Appender(mi.Appender):
+        def append(self, level, text):
+            print(text, file=sys.stderr)
 
-        class Appender(mi.Appender):
-            def append(self, level, text):
-                print(text, file=sys.stderr)
-
-            def log_progress(self, progress, name, formatted, eta, ptr=None):
-                pass
-        logger = mi.logger()
-        logger.clear_appenders()
-        _StderrAppender.appender = Appender()       # (kept alive)
-        logger.add_appender(_StderrAppender.appender)
+        def log_progress(self, progress, name, formatted, eta, ptr=None):
+            pass
+    logger = mi.logger()
+    logger.clear_appenders()
+    _APPENDERS.append(Appender())
+    logger.add_appender(_APPENDERS[-1])
 
 
 def _check(args) -> int:
     from . import check
 
     if args.json:
-        _StderrAppender.install()
+        _log_to_stderr()
     rows = check.run(args.targets, res=args.res, spp=args.spp, ref_spp=args.ref_spp,
                      search=args.search, out_dir=args.out, show_progress=not args.json)
     if args.json:

@@ -101,6 +101,25 @@ def reference_key(scene_file, res: int, spp: int, max_depth: int) -> str:
     return hashlib.sha1(scene_text_key(scene_file) + meta.encode()).hexdigest()[:16]
 
 
+def cached_halves(paths, render_half) -> list:
+    """The images at ``paths`` (EXR files), each read where it exists, else
+    rendered by ``render_half(i)`` and written there (through a temporary
+    file: a render cut short leaves no half)."""
+    halves = []
+    for i, path in enumerate(paths):
+        path = pathlib.Path(path)
+        if path.exists():
+            halves.append(np.array(mi.Bitmap(str(path)), dtype=np.float32))
+            continue
+        img = render_half(i)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix('.tmp.exr')
+        mi.Bitmap(np.ascontiguousarray(img)).write(str(tmp))
+        os.replace(tmp, path)
+        halves.append(img)
+    return halves
+
+
 def reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3, cache_dir=None,
               show_progress: bool = True) -> Reference:
     """The reference of ``scene_file`` at ``res`` (two halves of ``spp / 2``
@@ -110,20 +129,14 @@ def reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3, cache_d
     base = f'{stem}_{res}_path{max_depth}_{spp}spp_' \
            f'{reference_key(scene_file, res, spp, max_depth)}'
     paths = [cache_dir / f'{base}_{h}.exr' for h in 'ab']
-    halves = []
     scene = None
-    for i, path in enumerate(paths):
-        if path.exists():
-            halves.append(np.array(mi.Bitmap(str(path)), dtype=np.float32))
-            continue
+
+    def render_half(i):
+        nonlocal scene
         scene = scene or load_scene(scene_file, res)
-        img = render_path(scene, max(1, spp // 2), max_depth, seed=1 + i,
-                          show_progress=show_progress)
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix('.tmp.exr')
-        mi.Bitmap(img).write(str(tmp))
-        os.replace(tmp, path)
-        halves.append(img)
+        return render_path(scene, max(1, spp // 2), max_depth, seed=1 + i,
+                           show_progress=show_progress)
+    halves = cached_halves(paths, render_half)
     return Reference(halves[0], halves[1], spp)
 
 

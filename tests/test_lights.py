@@ -9,6 +9,7 @@ from conftest import SCENES, splat_integrator
 from test_analytic import LE, RHO, closed_sphere
 
 from mi_splat import lights
+from mi_splat.evaluation.failures import windows_sky
 
 T = mi.ScalarTransform4f
 
@@ -485,18 +486,6 @@ def test_refinement_leaves_smooth_light_alone():
     assert np.array_equal(imgs[0], imgs[1])
 
 
-def sky_with_windows(width=128):
-    """A dim sky with eight bright windows (about 10x its mean radiance, 4% of
-    the sphere): museum.exr's case, where no texel passes 20x the mean but
-    the windows carry 40% of the power."""
-    h = width // 2
-    img = np.full((h, width, 3), 0.3, np.float32)
-    for k in range(8):
-        r0, c0 = 6 + (k % 2) * 14, 4 + k * (width // 8)
-        img[r0:r0 + 8, c0:c0 + 5] = 4.5
-    return mi.Bitmap(img)
-
-
 def test_record_variance_of_an_environment():
     """record_relvar: zero for a constant map, unchanged by a scale, and the
     windows' map is split at a ratio that brings it within the bound for the
@@ -504,13 +493,13 @@ def test_record_variance_of_an_environment():
     while a smooth sky, bright above and dim below, stays whole."""
     flat = np.ones((32, 64))
     assert abs(lights.record_relvar(flat)) < 1e-9
-    win = np.array(sky_with_windows()) @ lights._LUMINANCE
+    win = np.array(windows_sky()) @ lights._LUMINANCE
     assert lights.record_relvar(3 * win) == pytest.approx(lights.record_relvar(win), rel=1e-9)
     scene = lambda bitmap: mi.load_dict({'type': 'scene', 'e': {'type': 'envmap',  # noqa: E731
                                                                'bitmap': bitmap}})
     assert lights.split_environment(scene(sky_bitmap()), scene(sky_bitmap()).environment()) \
         is None
-    s = scene(sky_with_windows())
+    s = scene(windows_sky())
     shares = []
     for rays in (512, 64):
         smooth, peaked, share, what = lights.split_environment(s, s.environment(), rays)
@@ -526,7 +515,7 @@ def test_environment_windows_make_no_blotches():
     pixels is at most twice `path`'s at the same spp (with the windows in the
     records it was several times `path`'s: low-frequency blotches)."""
     scene = mi.load_dict({
-        'type': 'scene', 'sky': {'type': 'envmap', 'bitmap': sky_with_windows()},
+        'type': 'scene', 'sky': {'type': 'envmap', 'bitmap': windows_sky()},
         'ground': {'type': 'rectangle', 'to_world': T().scale(20), 'bsdf': diffuse()},
         'post': {'type': 'cube', 'bsdf': diffuse(),
                  'to_world': T().translate([0, 0, 1]) @ T().scale([0.3, 0.3, 1])},

@@ -73,7 +73,10 @@ def _room(res, light):
             'sensor': _camera([1.6, -1.6, 2.0], [-0.5, 0.8, 0.4], res, fov=70)}
 
 
-def _windows_sky(width=128):
+def windows_sky(width=128):
+    """A dim sky with eight bright windows (about 10x its mean radiance, 4% of
+    the sphere): museum.exr's case, where no texel passes 20x the mean but
+    the windows carry 40% of the power."""
     h = width // 2
     img = np.full((h, width, 3), 0.3, np.float32)
     for k in range(8):
@@ -196,7 +199,7 @@ def open_environment(res):
             'post': _box([0, 0, 0.6], [0.5, 0.5, 1.2]),
             'ball': {'type': 'sphere', 'center': [1.0, 0.4, 0.4], 'radius': 0.4,
                      'bsdf': _diffuse(0.7)},
-            'sky': {'type': 'envmap', 'bitmap': _windows_sky()},
+            'sky': {'type': 'envmap', 'bitmap': windows_sky()},
             'sensor': _camera([0.5, -4.0, 2.2], [0.3, 0, 0.4], res)}
 
 
@@ -266,24 +269,17 @@ def run_case(case: Case, res: int = 128, spp: int = 8, ref_spp: int = 1024, out_
              cache_dir=None, denoised: bool = True):
     """``case`` through :func:`mi_splat.check.score_scene`: a Row."""
     from .. import check
-    from ..reference import DEFAULT_DIR, Reference, render_path
+    from ..reference import DEFAULT_DIR, Reference, cached_halves, render_path
 
     scene = mi.load_dict(case.build(res))
     row = check.Row(scene=case.name, status='failed', max_depth=case.max_depth)
     cache = pathlib.Path(cache_dir or DEFAULT_DIR) / 'failures'
 
     def reference():
-        halves = []
-        for i, h in enumerate('ab'):
-            f = cache / f'{case.name}_{res}_{_key(case, res, ref_spp)}_{h}.exr'
-            if f.exists():
-                halves.append(np.array(mi.Bitmap(str(f)), dtype=np.float32)[..., :3])
-                continue
-            img = render_path(scene, max(1, ref_spp // 2), case.max_depth, seed=21 + i,
-                              show_progress=False)[..., :3]
-            cache.mkdir(parents=True, exist_ok=True)
-            mi.Bitmap(np.ascontiguousarray(img)).write(str(f))
-            halves.append(img)
+        files = [cache / f'{case.name}_{res}_{_key(case, res, ref_spp)}_{h}.exr' for h in 'ab']
+        halves = cached_halves(files, lambda i: render_path(
+            scene, max(1, ref_spp // 2), case.max_depth, seed=21 + i)[..., :3])
+        halves = [h[..., :3] for h in halves]
         return Reference(halves[0], halves[1], ref_spp)
     row = check.score_scene(scene, row, spp, reference, out_dir, denoised=denoised)
     # (the scene goes with this frame: a scene left alive keeps its plugins

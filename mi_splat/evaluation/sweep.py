@@ -112,26 +112,18 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
     if config.denoised and denoise.available():
         jobs += [(DENOISED, spp) for spp in config.path_spp]
     path = mi.load_dict({'type': 'path', 'max_depth': 3})
-    path_compile, compiled = None, {}
+    baselines = {'path': lambda spp, seed: timed_render(scene, path, spp, seed),
+                 DENOISED: lambda spp, seed: denoise.path_denoised(scene, spp, seed=seed)}
+    compiled = {}           # per baseline: its compile seconds
     for method, c in progress(jobs, desc=f'sweep {scene_file.stem}', enabled=show_progress):
-        if method == 'path':
-            spp = c
-            if path_compile is None:  # one kernel serves every spp: compile it once
-                _, cold = timed_render(scene, path, 1, seed=0)
-                path_compile = max(0.0, cold - timed_render(scene, path, 1, seed=0)[1])
-            img, secs = timed_render(scene, path, spp, seed=2)
-            cold = secs + path_compile
-            row = dict(method='path', accuracy='', hemisphere_samples='', spp=spp,
-                       emitter_samples='', records='', rays='')
-            key = spp
-        elif method == DENOISED:
-            spp = c
-            if DENOISED not in compiled:
-                _, cold = denoise.path_denoised(scene, 1)
-                compiled[DENOISED] = max(0.0, cold - denoise.path_denoised(scene, 1)[1])
-            img, secs = denoise.path_denoised(scene, spp, seed=2)
-            cold = secs + compiled[DENOISED]
-            row = dict(method=DENOISED, accuracy='', hemisphere_samples='', spp=spp,
+        if method in baselines:
+            spp, render = c, baselines[method]
+            if method not in compiled:  # one kernel serves every spp: compile it once
+                _, cold = render(1, 0)
+                compiled[method] = max(0.0, cold - render(1, 0)[1])
+            img, secs = render(spp, 2)
+            cold = secs + compiled[method]
+            row = dict(method=method, accuracy='', hemisphere_samples='', spp=spp,
                        emitter_samples='', records='', rays='')
             key = spp
         else:
