@@ -11,7 +11,11 @@ process, as on a fresh machine):
 2. in one process, after a render at 128^2, each change a Jupyter user
    makes: 160^2, 200^2, 256^2, ``accuracy`` 0.3, spp 8, seed 1, the light's
    colour through ``mi.traverse``, the scene loaded again with another light
-   colour.  For each: its time, the kernels it compiled (Dr.Jit's kernel
+   colour (every scene kept alive: the first change is the first render
+   while two scenes are); and, in a process of its own, 160^2 loaded into
+   the same variable as the 128^2 scene, which frees it, as a notebook
+   does, then 200^2, 256^2 and 128^2 again through the film's ``size`` in
+   ``mi.traverse`` (Mitsuba's way to resize without loading again).  For each: its time, the kernels it compiled (Dr.Jit's kernel
    history: JIT launches that were not in the cache), and its warm time (the
    same render again);
 3. the kernel launches of a warm render at 256^2.
@@ -79,7 +83,33 @@ def _child(args):
         return s, compiled(integrator)
 
     dr.set_flag(dr.JitFlag.KernelHistory, True)
-    if args.mode in ('first', 'path'):
+    if args.mode == 'rebind':
+        # as a Jupyter user changes the resolution: ``scene = mi.load_file(...)``
+        # again, so the 128^2 scene is freed once the 160^2 one is loaded
+        scene = mi.load_file(scene_file, res=128, spp=args.spp)
+        integ = scene.integrator()
+        mi.render(scene, integrator=integ, spp=args.spp)
+        dr.sync_thread()
+        scene = mi.load_file(scene_file, res=160, spp=args.spp)
+        integ = scene.integrator()
+        s, c = timed(lambda: mi.render(scene, integrator=integ, spp=args.spp), integ)
+        integ.clear_cache()
+        w, _ = timed(lambda: mi.render(scene, integrator=integ, spp=args.spp), integ)
+        steps = [{'name': '160^2, scene variable rebound', 'seconds': s, 'warm': w, **c}]
+        # the film's size through ``mi.traverse`` (no scene loaded again)
+        params = mi.traverse(scene)
+        key = next(k for k in params.keys() if k.endswith('film.size'))
+        for res in (200, 256, 128):
+            params[key] = mi.ScalarVector2u(res, res)
+            params.update()
+            integ.clear_cache()
+            s, c = timed(lambda: mi.render(scene, integrator=integ, spp=args.spp), integ)
+            integ.clear_cache()
+            w, _ = timed(lambda: mi.render(scene, integrator=integ, spp=args.spp), integ)
+            steps.append({'name': f'{res}^2, film size through mi.traverse',
+                          'seconds': s, 'warm': w, **c})
+        out = {'steps': steps}
+    elif args.mode in ('first', 'path'):
         scene = mi.load_file(scene_file, res=128, spp=args.spp)
         integrator = mi.load_dict({'type': 'path', 'max_depth': 3}) if args.mode == 'path' \
             else scene.integrator()
@@ -191,6 +221,8 @@ def main(argv=None):
             results['path_disk'] = _run('path', empty2, args)
         results['splat_disk'] = _run('first', empty, args)
         results['sequence'] = _run('sequence', seq_home, args)
+    with tempfile.TemporaryDirectory() as rebind_home:
+        results['rebind'] = _run('rebind', rebind_home, args)
 
     sc, pc = results['splat_cold'], results['path_cold']
     sd, pd = results['splat_disk'], results['path_disk']
@@ -203,7 +235,7 @@ def main(argv=None):
     print('\nin one process, after a render at 128^2:')
     print(f'  {"change":40s} {"time":>7s} {"warm":>7s} {"ratio":>6s} {"compiled":>8s} '
           f'{"launches":>8s} {"codegen+backend":>15s}')
-    for st in results['sequence']['steps']:
+    for st in results['sequence']['steps'] + results['rebind']['steps']:
         warm = st['warm']
         ratio = f'{st["seconds"] / warm:.2f}' if warm else ''
         print(f'  {st["name"]:40s} {st["seconds"]:7.2f} {warm or 0:7.2f} {ratio:>6s} '
