@@ -24,7 +24,7 @@ from .hemisphere import RecordPoints, RecordSettings, Stratification
 from .kinds import IrradianceKind, RadianceKind
 from .lights import LightRouting
 from .progress import progress
-from .pipeline import SceneContext, StageTimer, prepare, render_samples
+from .pipeline import SceneContext, StageTimer, prepare, render_samples, served_anywhere
 from .records import RadianceCache, RecordCache
 from .splat import SplatBuffer, SplatTarget, Weighting
 
@@ -102,6 +102,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.strat = Stratification.of(s.hemisphere_samples)
         extra = -1 if s.max_depth == -1 else max(0, s.max_depth - 3)
         self._path = None
+        self._whole_path = None      # Mitsuba's path for scenes the cache cannot serve
         if extra != 0:
             self._path = mi.load_dict({'type': 'path',
                                        'max_depth': -1 if extra < 0 else extra + 1})
@@ -141,6 +142,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             alpha = mi.has_flag(film.flags(), mi.FilmFlags.Alpha)
             names = ('rgb',) + self.settings.aov_layers
             _check_memory(sensor, spp, self.settings.band_samples, names, alpha)
+            if not self.settings.aov_layers and not self._served(scene):
+                return self._render_by_path(scene, sensor, seed, spp, log)
             film.prepare(self.aov_names())
             data = [self._render_views(scene, sensor, seed, spp, names, alpha, log=log)]
             timer = StageTimer(True, log)
@@ -177,6 +180,46 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 image = np.delete(np.array(data), 3, axis=-1)   # (the film's weight channel)
             self._finish(timer, log)
         return develop.split_layers(image, names)
+
+    def _served(self, scene) -> bool:
+        """Whether the cache serves a surface of ``scene`` (records are made
+        only where ``max_depth`` allows the cached bounce)."""
+        if not self._indirect_enabled:
+            return True         # (direct light only: the splat's own stages)
+        try:
+            return self.bind(scene).served
+        finally:
+            self.release()
+
+    def _render_by_path(self, scene, sensor, seed, spp, log):
+        """Every pixel through Mitsuba's ``path`` (same ``max_depth`` and
+        ``hide_emitters``): the scene has no surface the cache serves (every
+        BSDF specular, or glossy sharper than the records hold), so each
+        pixel's light would be traced anyway, and the splat's stages around
+        those paths cost 6x ``path``'s time (docs/measurements.md).
+        ``stats['estimator']`` says ``'path'``."""
+        if self._whole_path is None:
+            self._whole_path = mi.load_dict({'type': 'path', 'max_depth': self.max_depth,
+                                             'hide_emitters': self.settings.hide_emitters})
+        timer = StageTimer(True, log)
+        with timer('develop'):
+            image = self._whole_path.render(scene, sensor, seed, spp)
+            dr.eval(image)
+        seconds = timer.seconds()
+        lights = [{'emitter': e.id(), 'type': e.class_name(), 'route': 'path',
+                   'reason': 'no surface of the scene gets records'} for e in scene.emitters()]
+        film = sensor.film()
+        count = int(dr.prod(film.crop_size())) * (spp or sensor.sampler().sample_count())
+        self.stats = {
+            'estimator': 'path', 'records': len(self.cache), 'new_records': 0,
+            'radiance_records': len(self.radiance_cache), 'new_radiance_records': 0,
+            'passes': 0, 'uncovered': 0, 'converged': True, 'covered': 1.0, 'rays': 0,
+            'hemisphere_samples': self.strat.count, 'samples': count, 'lights': lights,
+            'splat_pairs': 0, 'harmonics': {}, 'seconds': {**seconds, 'other': 0.0},
+            'invalid_samples': 0, 'direct_refined': 0, 'direct_light_only': 0,
+            'direct_supersampling': 0, 'bands': 1, 'clamped': {},
+            'jit': log.summary()}
+        return image
 
     @contextmanager
     def _jit_log(self):
@@ -390,6 +433,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 routing=LightRouting(scene, s.direct_light, self._indirect_enabled,
                                      s.hemisphere_samples),
                 record_settings=self.record_settings, path=self._path)
+            self.context.served = served_anywhere(shapes, self.context.materials)
         self.context.scene = scene
         self._scene_key, self._scene_shapes = key, shapes
         return self.context

@@ -61,6 +61,7 @@ class RenderStats(TypedDict):
     direct_supersampling: int   # the direct light's camera rays per sample (its 'auto' resolved)
     bands: int                  # bands of rows the film was rendered in (band_samples)
     clamped: dict               # per kind: new records whose radius hit the 'min' or 'max' bound
+    estimator: str              # 'splat', or 'path' where no surface gets records (served_anywhere)
 
 
 class StageTimer:
@@ -110,6 +111,23 @@ class SceneContext:
     materials: object           # mi_splat.brdf.GlossyMaterials
     record_settings: RecordSettings
     path: object = None         # Mitsuba's `path` for bounces beyond the first (max_depth > 3)
+    served: bool = True         # a surface of the scene may receive records (served_anywhere)
+
+
+def served_anywhere(shapes, materials) -> bool:
+    """Whether any of ``shapes`` may get records: a BSDF with a diffuse
+    reflection lobe (irradiance records) or a cached glossy one (radiance
+    records), or a shape whose BSDF Python cannot see (an instance).  Where
+    none does, every pixel's light is traced and Mitsuba's ``path`` is its
+    cheapest correct estimator."""
+    if materials is not None and materials.cached:
+        return True
+    for shape in shapes:
+        bsdf = shape.bsdf()
+        if shape.class_name() == 'Instance' or bsdf is None or \
+                mi.has_flag(bsdf.flags(), mi.BSDFFlags.DiffuseReflection):
+            return True
+    return False
 
 
 def _so_far(kind, made: list):
@@ -535,7 +553,7 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     clamped = {run.kind.name: {b: counts.get(f'{run.kind.name}_clamped_{b}', 0)
                                for b in ('min', 'max')} for run in runs}
     return RenderStats(
-        clamped=clamped,
+        estimator='splat', clamped=clamped,
         records=n_i, new_records=n_i - c_i, radiance_records=n_r, new_radiance_records=n_r - c_r,
         passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
         covered=1.0 - uncovered / served if served else 1.0,

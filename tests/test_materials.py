@@ -149,3 +149,47 @@ def test_traced_lobes_converge_with_their_samples():
         assert np.mean(imgs, axis=0)[mask].mean() == pytest.approx(ref[mask].mean(), rel=0.03)
         err[samples] = np.mean([np.mean((i[mask] - ref[mask]) ** 2) for i in imgs])
     assert err[4] < 0.6 * err[1]
+
+
+def _specular_scene():
+    """Glass, a mirror and a sharp rough metal under a sky and a point
+    light: no surface has a diffuse lobe or a cached glossy one."""
+    return mi.load_dict({
+        'type': 'scene',
+        'glass': {'type': 'sphere', 'center': [-0.9, 0, 0], 'radius': 0.7,
+                  'bsdf': {'type': 'dielectric'}},
+        'mirror': {'type': 'sphere', 'center': [0.9, 0, 0], 'radius': 0.7,
+                   'bsdf': {'type': 'conductor'}},
+        'metal': {'type': 'rectangle', 'to_world': T().translate([0, -0.8, 0])
+                  .rotate([1, 0, 0], -90).scale(3),
+                  'bsdf': {'type': 'roughconductor', 'alpha': 0.02}},
+        'sky': {'type': 'constant', 'radiance': rgb([1.0, 0.8, 0.6])},
+        'sun': {'type': 'point', 'position': [2.0, 3.0, 2.0], 'intensity': rgb(8.0)},
+        'sensor': {'type': 'perspective', 'fov': 50,
+                   'to_world': T().look_at(origin=[0, 0.6, 4.0], target=[0, -0.3, 0],
+                                           up=[0, 1, 0]),
+                   'film': {'type': 'hdrfilm', 'width': RES, 'height': RES}}})
+
+
+def test_scene_the_cache_cannot_serve_renders_by_path():
+    """Where no surface gets records, every pixel goes through Mitsuba's
+    `path` (its cheapest correct estimator): the image is `path`'s own at
+    the same seed and spp, bit for bit, and ``stats`` says so; asking for
+    layers runs the splat's stages, whose image agrees with it in the mean.
+    A diffuse floor added to the same scene brings the splat back."""
+    scene = _specular_scene()
+    integ = splat_integrator(max_depth=5)
+    img = np.array(mi.render(scene, integrator=integ, spp=8, seed=3))
+    path = mi.load_dict({'type': 'path', 'max_depth': 5})
+    ref = np.array(mi.render(scene, integrator=path, spp=8, seed=3))
+    assert integ.stats['estimator'] == 'path' and integ.stats['records'] == 0
+    assert {r['route'] for r in integ.stats['lights']} == {'path'}
+    assert np.array_equal(img, ref)
+    layered = splat_integrator(max_depth=5, aovs='direct')
+    out = np.array(mi.render(scene, integrator=layered, spp=32, seed=1))[..., :3]
+    assert layered.stats['estimator'] == 'splat'
+    converged = np.array(mi.render(scene, integrator=path, spp=256, seed=4))
+    assert out.mean() == pytest.approx(converged.mean(), rel=0.03)
+    diffuse = sphere_scene({'type': 'dielectric'})      # (a diffuse floor and wall)
+    mi.render(diffuse, integrator=integ, spp=4)
+    assert integ.stats['estimator'] == 'splat' and integ.stats['records'] > 0
