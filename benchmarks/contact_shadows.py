@@ -46,7 +46,7 @@ def main():
     for a in [float(v) for v in args.accuracies.split(',')]:
         for gradients in (True, False):
             integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': a,
-                                  'gradients': gradients})
+                                  'experimental': f'gradients={str(gradients).lower()}'})
             timed_render(scene, integ, args.spp, 0)
             integ.clear_cache()
             img, secs = timed_render(scene, integ, args.spp, 1)

@@ -149,7 +149,7 @@ def main(argv=None):
 
     result = {
         'scene': args.scene, 'machine': machine(), 'res': args.res, 'accuracy': args.accuracy, 'spp': args.spp,
-        'emitter_samples': integ.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
+        'emitter_samples': integ.settings.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
         'first_render_s': cold, 'seconds': secs, 'stage_seconds': stage,
         'records': stats['records'], 'radiance_records': stats['radiance_records'],
         'harmonics': stats['harmonics'], **glossy,
@@ -172,7 +172,7 @@ def main(argv=None):
     out.write_text(json.dumps(result, indent=2))
 
     print(f'\nradiance_cache_splat, {args.scene} {args.res}x{args.res}, a = {args.accuracy}, '
-          f'{args.spp} spp x {integ.emitter_samples} emitter samples, '
+          f'{args.spp} spp x {integ.settings.emitter_samples} emitter samples, '
           f'{stats["hemisphere_samples"]} rays per record')
     print(f'  first render in this process (compiles its kernels): {cold:.2f} s')
     if first:

@@ -5,10 +5,8 @@ to compare, on one scene, in one run.
         "accuracy=0.1" "accuracy=0.1 normal_weight=0.5" "accuracy=0.1 min_cell=1"
 
 Each configuration is a list of ``name=value`` plugin parameters
-(``min_cell=X`` sets the placement passes' last spacing,
-``mi_splat.placement.MIN_CELL``, in units of ``min_radius``; a dotted name,
-``module.NAME=X``, sets constant ``NAME`` of ``mi_splat.module`` for that
-configuration).  Per
+and internal settings (``mi_splat.settings.EXPERIMENTAL``, e.g. ``min_cell=X``,
+the placement passes' last spacing in units of ``min_radius``).  Per
 configuration: one compiling render, then two warm renders with fresh caches
 (seeds 1 and 2); prints the records, the faster time, relMSE against the
 cached ``path`` reference and relMSE less the reference's own noise
@@ -52,10 +50,8 @@ def main():
     p.add_argument('configs', nargs='+')
     args = p.parse_args()
     mi.set_variant('llvm_ad_rgb')
-    import importlib
-
     import mi_splat  # noqa: F401
-    from mi_splat import placement
+    from mi_splat.settings import split_experimental
     from mi_splat.evaluation.metrics import relmse
     from mi_splat.evaluation.scenes import lawn
     from mi_splat.evaluation.sweep import timed_render
@@ -68,17 +64,9 @@ def main():
         ref_spp = args.ref_spp or (4096 if args.res <= 512 else 2048)
         ref = reference(scene_file, args.res, spp=ref_spp)
         scene = mi.load_file(str(scene_file), res=args.res)
-    default_cell = placement.MIN_CELL
     for config in args.configs:
-        kw = parse(config)
-        placement.MIN_CELL = kw.pop('min_cell', default_cell)
-        saved = []
-        for name in [k for k in kw if '.' in k]:
-            module, attr = name.rsplit('.', 1)
-            module = importlib.import_module(f'mi_splat.{module}')
-            saved.append((module, attr, getattr(module, attr)))
-            setattr(module, attr, kw.pop(name))
-        integ = mi.load_dict({'type': 'radiance_cache_splat', **kw})
+        integ = mi.load_dict({'type': 'radiance_cache_splat',
+                              **split_experimental(parse(config))})
         timed_render(scene, integ, args.spp, 0)
         times, nets, counts = [], [], []
         for seed in (1, 2):
@@ -98,9 +86,6 @@ def main():
         print(f"{config:50s} records {st['records']:6d}  {min(times):.2f} s{error}"
               f"  passes {st['passes']}  record stage {st['seconds']['records']:.2f} s"
               f"  direct {st['seconds']['direct']:.2f} s{mean}", flush=True)
-        for module, attr, value in saved:
-            setattr(module, attr, value)
-    placement.MIN_CELL = default_cell
 
 
 if __name__ == '__main__':

@@ -61,7 +61,7 @@ def main():
               f'{time.perf_counter() - t:.1f} s, {integ.stats["records"]} records, peak '
               f'{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB resident')
         return
-    integ = mi.load_dict({'type': 'radiance_cache_splat', 'band_samples': 1 << 31,
+    integ = mi.load_dict({'type': 'radiance_cache_splat', 'experimental': f'band_samples={1 << 31}',
                           'aovs': args.aovs})
     samples = args.res * args.res * args.spp
     dr.flush_malloc_cache()

@@ -96,6 +96,7 @@ def main():
     from mi_splat.evaluation.sweep import timed_render
     from mi_splat.gbuffer import SampleGrid
     from mi_splat.reference import reference
+    from mi_splat.settings import split_experimental
 
     scene_file = ROOT / 'scenes' / f'{args.scene}.xml'
     ref = reference(scene_file, args.res, spp=args.ref_spp)
@@ -103,7 +104,8 @@ def main():
     sensor = scene.sensors()[0]
 
     def run(spp=4, **kw):
-        integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy, **kw})
+        integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
+                              **split_experimental(kw)})
         timed_render(scene, integ, spp, 0)
         integ.clear_cache()
         img, secs = timed_render(scene, integ, spp, 1)
@@ -155,10 +157,6 @@ def main():
     for mr in (1.0, 2.0, 4.0, 8.0):
         rows['min_radius'][mr] = run(min_radius=mr)[1]
         print('min_radius', mr, json.dumps(rows['min_radius'][mr]))
-    rows['coverage'] = {}
-    for cov in ('sample', 'pixel'):
-        rows['coverage'][cov] = run(coverage=cov)[1]
-        print('coverage', cov, json.dumps(rows['coverage'][cov]))
 
     out = ROOT / 'benchmarks' / 'results' / f'records_why_{args.scene}_{args.res}.json'
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -53,7 +53,7 @@ def main(argv=None):
     integ = mi.load_dict({'type': 'radiance_cache_splat', 'accuracy': args.accuracy,
                           'hemisphere_samples': args.hemisphere_samples,
                           'emitter_samples': args.emitter_samples,
-                          'direct_supersampling': args.direct_supersampling})
+                          'experimental': f'direct_supersampling={args.direct_supersampling}'})
     walk = Walkthrough(scene, path, integ, max_new_records=args.max_new_records)
     times = path.times()
     t0 = time.perf_counter()

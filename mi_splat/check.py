@@ -42,6 +42,7 @@ from .evaluation import denoise
 from .evaluation.metrics import relmse
 from .progress import progress
 from .reference import Reference, cached_halves, render_path
+from .settings import split_experimental
 
 BLOCK = 8                # pixels per side of the blocks of the blurred error
 
@@ -220,7 +221,7 @@ def score_scene(scene, row: Row, spp: int, reference, out_dir=None, params=None,
     row.size = tuple(int(v) for v in scene.sensors()[0].film().size())
     try:
         splat = mi.load_dict({'type': 'radiance_cache_splat', 'max_depth': row.max_depth,
-                              **(params or {})})
+                              **split_experimental(params or {})})
         # (integrator.render: its errors reach here as they are raised;
         # mi.render's differentiable wrapper would turn them into another)
         _, row.first_seconds = _timed(lambda: splat.render(scene, seed=0, spp=spp))

@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import pathlib
+import re
 import sys
 
 
@@ -19,24 +20,9 @@ def _parser():
     r.add_argument('scene', help='Mitsuba XML scene file')
     r.add_argument('-o', '--output', required=True,
                    help='output EXR (a tonemapped PNG is written beside it)')
-    r.add_argument('--accuracy', type=float, help='accuracy a (default: the scene\'s, or 0.15)')
     r.add_argument('--spp', type=int, help='samples per pixel (default: the scene\'s sampler)')
     r.add_argument('--res', type=int, help='resolution, for scenes with a "res" parameter')
-    r.add_argument('--hemisphere-samples', type=int, help='rays per record')
-    r.add_argument('--emitter-samples', type=int, help='direct-light samples per pixel sample')
-    r.add_argument('--direct-light', choices=('auto', 'exact', 'sample', 'cache'),
-                   help='light routing (default auto)')
-    r.add_argument('--direct-supersampling', type=int,
-                   help="direct-light camera rays per pixel sample (default auto: "
-                        "8, 4, 2 at 1, 4, 16 spp with an area light)")
-    r.add_argument('--direct-refine', type=float,
-                   help="bound on a pixel's relative variance above which its direct light "
-                        'gets 4x the rays (default 2e-3; 0: off)')
-    r.add_argument('--max-depth', type=int, help='path depth (3: first bounce)')
-    r.add_argument('--radiance-accuracy', type=float, help='accuracy of radiance records')
-    r.add_argument('--hsh-order', help="HSH order of radiance records: 'auto' or a number")
-    r.add_argument('--weighting', choices=('paper', 'smooth'),
-                   help="'smooth': no seams at the edges of records' spheres")
+    _integrator_options(r, exclude=('aovs',))
     r.add_argument('--seed', type=int, default=0)
     r.add_argument('--records', help='also save the record cache (.npz)')
     r.add_argument('--compare', action='store_true',
@@ -57,11 +43,7 @@ def _parser():
     w.add_argument('--fps', type=float, help='frames per second of the path (default: its own)')
     w.add_argument('--max-new-records', type=int, default=100,
                    help='records added per frame at most (default 100, as in the paper)')
-    w.add_argument('--accuracy', type=float)
-    w.add_argument('--hemisphere-samples', type=int)
-    w.add_argument('--emitter-samples', type=int)
-    w.add_argument('--direct-supersampling', type=int, default=1,
-                   help='direct-light camera rays per sample (default 1: frame rate first)')
+    _integrator_options(w, exclude=('aovs',), experimental='direct_supersampling=1')
     w.add_argument('--reference-spp', type=int, default=256,
                    help='spp of the path renders the flicker is compared with (0: skip)')
     w.add_argument('--reference-res', type=int, default=64,
@@ -110,6 +92,36 @@ def _parser():
     sw.add_argument('--no-first', action='store_true',
                     help='skip the first render of each configuration in a new process')
     return p
+
+
+def _integrator_options(parser, exclude=(), experimental=None):
+    """One option per documented parameter of the plugin, its type, choices
+    and default from :data:`mi_splat.settings.DOCUMENTED` (unset: the
+    scene's own integrator's value).  ``experimental``: this command's
+    default for that parameter."""
+    from . import settings
+    for p in settings.DOCUMENTED:
+        if p.name in exclude:
+            continue
+        default = experimental if p.name == 'experimental' and experimental else p.default
+        first = re.split(r'\.\s+(?=[A-Z])', p.doc)[0].rstrip('.')
+        kw = {'help': f'{first} (default {default!r})'.replace('%', '%%'), 'dest': p.name}
+        flag = '--' + p.name.replace('_', '-')
+        if p.kind is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        elif p.choices:
+            parser.add_argument(flag, choices=p.choices, **kw)
+        else:
+            parser.add_argument(flag, type=p.kind, **kw)
+    if experimental:
+        parser.set_defaults(experimental=experimental)
+
+
+def _integrator_overrides(args) -> dict:
+    """The documented parameters given on the command line."""
+    from . import settings
+    return {p.name: getattr(args, p.name) for p in settings.DOCUMENTED
+            if getattr(args, p.name, None) is not None}
 
 
 def stage_line(stats: dict) -> str:
@@ -270,18 +282,22 @@ def _scene_and_integrator(args, **overrides):
     the command line's overrides."""
     import mitsuba as mi
 
+    from . import settings
     from .integrator import RadianceCacheSplatIntegrator
 
     params = {} if args.res is None else {'res': args.res}
     scene = mi.load_file(args.scene, **params)
     integrator = scene.integrator()
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    if overrides.get('hsh_order', 'auto') != 'auto':
-        overrides['hsh_order'] = int(overrides['hsh_order'])
     if not isinstance(integrator, RadianceCacheSplatIntegrator) or overrides:
         base = integrator.parameters() if isinstance(integrator, RadianceCacheSplatIntegrator) \
             else {}
-        integrator = mi.load_dict({'type': 'radiance_cache_splat', **base, **overrides})
+        merged = {**base, **overrides}
+        if base.get('experimental') and overrides.get('experimental'):
+            merged['experimental'] = settings.format_experimental({
+                **settings.parse_experimental(base['experimental']),
+                **settings.parse_experimental(overrides['experimental'])})
+        integrator = mi.load_dict({'type': 'radiance_cache_splat', **merged})
     return scene, integrator
 
 
@@ -292,12 +308,7 @@ def _render(args) -> int:
     from .settings import AOV_LAYERS
 
     scene, integrator = _scene_and_integrator(
-        args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
-        emitter_samples=args.emitter_samples, max_depth=args.max_depth,
-        direct_light=args.direct_light, direct_supersampling=args.direct_supersampling,
-        direct_refine=args.direct_refine,
-        radiance_accuracy=args.radiance_accuracy, hsh_order=args.hsh_order,
-        weighting=args.weighting, aovs=','.join(AOV_LAYERS))
+        args, **_integrator_overrides(args), aovs=','.join(AOV_LAYERS))
 
     # Every layer as an AOV of the film, written by Mitsuba's own EXR writer
     image = mi.render(scene, integrator=integrator, seed=args.seed, spp=args.spp or 0)
@@ -373,9 +384,7 @@ def _walkthrough(args) -> int:
     from .walkthrough import CameraPath, Walkthrough, downsample, flicker, path_flicker
 
     path = CameraPath.load(args.path)
-    scene, integrator = _scene_and_integrator(
-        args, accuracy=args.accuracy, hemisphere_samples=args.hemisphere_samples,
-        emitter_samples=args.emitter_samples, direct_supersampling=args.direct_supersampling)
+    scene, integrator = _scene_and_integrator(args, **_integrator_overrides(args))
     walk = Walkthrough(scene, path, integrator, max_new_records=args.max_new_records,
                        spp=args.spp)
     times = path.times(args.fps)

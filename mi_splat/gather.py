@@ -181,37 +181,3 @@ def _scan(records, table, accuracy, accumulate, kappa, p, n, active, level, cell
         sum_w += dr.select(ok, wa, 0.0)
         i += 1
     return sum_E, sum_w
-
-
-def clamp_to_neighbours(new: RecordSet, others: RecordSet | None) -> mi.Float:
-    """Neighbour clamping (Krivanek, Bouatouch, Pattanaik, Zara 2006): the
-    radii of ``new`` records so that ``R_k <= R_j + |p_k - p_j|`` for every
-    record j (``others`` and ``new`` alike), which keeps a record next to a
-    small one from reaching over it with a large radius.  The candidates j
-    come from a grid over the new records' spheres of radius R_k (only a j
-    inside that sphere can lower R_k)."""
-    grid = RecordGrid.build(new, 1.0)
-    R = mi.Float(new.R)
-    if grid is None:
-        return R
-    queries = RecordSet.concat([others, new]) if others is not None else new
-    p, Rq = queries.p, queries.R
-    active = dr.isfinite(Rq)
-    table = (grid.entry, grid.ix, grid.iy, grid.iz, grid.level)
-    for level, cell, lo, hi in _buckets(grid, p, active):
-        _scan_min(new.p, new.R, R, table, p, Rq, active, level, cell, lo, hi)
-    dr.eval(R)
-    return R
-
-
-@dr.syntax
-def _scan_min(pk_all, Rk_all, R, table, p, Rq, active, level, cell, lo, hi):
-    """Each query record j lowers the radius of every new record k of its
-    bucket (this level and cell) whose sphere contains it to R_j + |p_k - p_j|."""
-    i = mi.UInt32(lo)
-    while active & (i < hi):
-        ok, k = _entry(table, i, level, cell)
-        d = dr.norm(dr.gather(mi.Point3f, pk_all, k, ok) - p)
-        ok &= d < dr.gather(mi.Float, Rk_all, k, ok)
-        dr.scatter_reduce(dr.ReduceOp.Min, R, Rq + d, k, ok)
-        i += 1

@@ -131,7 +131,7 @@ class GBuffer(SoA):
     code, and no ``footprint``, nor, with a box filter, ``pos``: 43 bytes
     per sample); ``o``,
     ``d`` the camera ray (``None`` unless asked for: only glossy and traced
-    lobes and ``coverage='pixel'`` read them: 24 bytes per sample more);
+    lobes read them: 24 bytes per sample more);
     ``weight`` the sensor's sampling
     weight (a literal, no memory, where it is the same for every sample); ``mat``
     the glossy material whose lobe radiance records serve

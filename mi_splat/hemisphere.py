@@ -104,7 +104,6 @@ class RecordSettings:
     min_radius: float      # bounds on the splat radius a R_k, in pixels (min_radius
     max_radius: float      # 'auto' is resolved per film by the integrator)
     extra_bounces: int = 0  # bounces beyond the first (max_depth - 3)
-    radius: str = 'harmonic'  # how irradiance records' R_k comes from their rays
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront
     grazing_bound: float = 0.0  # R_k <= this x the nearest hit below 45 degrees (0: none)
     sector_bound: float = 0.0   # the same per azimuth sector, after the clamps (0: none)
@@ -142,8 +141,7 @@ def cell_direction(j, k, u, M, N):
     return sin_t, cos_t, sin_p, cos_p
 
 
-def trace(scene, routing, points, settings, seed, jitter, path_integrator, uniform=False,
-          lookup=None):
+def trace(scene, routing, points, settings, seed, jitter, path_integrator, uniform=False):
     """Cast the stratified hemisphere rays of a chunk of records.
 
     Sample (record, j, k) lives at lane ``record * S + j * N + k``; ``jitter``
@@ -173,16 +171,14 @@ def trace(scene, routing, points, settings, seed, jitter, path_integrator, unifo
         sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
     d = frame.to_world(mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t))
 
-    # (with a ``lookup``, the cache serves the hits' light beyond one bounce:
-    # multibounce='cache'; beyond one bounce Mitsuba's path integrator reads
-    # Mitsuba's own sampler)
+    # (beyond one bounce Mitsuba's path integrator reads Mitsuba's own sampler)
     if settings.extra_bounces > 0:
         sampler = mi.load_dict({'type': 'independent'})
         sampler.seed(jit.one(mi.UInt32, seed & 0xFFFFFFFF), K * M * N)
     else:
         sampler = LaneSampler(seed, K * M * N)
     L, r, hit = cached_incident(scene, routing, sampler, it.spawn_ray(d),
-                                settings.extra_bounces, path_integrator, lookup)
+                                settings.extra_bounces, path_integrator, None)
     L = mi.Color3f(L)
     dr.eval(L, r)
     return L, r, hit_rays(routing) + settings.extra_bounces

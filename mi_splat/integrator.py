@@ -108,13 +108,19 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                                        'max_depth': -1 if extra < 0 else extra + 1})
         self.record_settings = RecordSettings(
             strat=self.strat, min_radius=s.min_radius, max_radius=s.max_radius,
-            extra_bounces=1 if extra != 0 else 0, radius=s.radius,
+            extra_bounces=1 if extra != 0 else 0,
             grazing_bound=s.grazing_bound, sector_bound=s.sector_bound)
         self.cache = RecordCache()
         self.radiance_cache = RadianceCache()
         self.context = None          # the bound scene's SceneContext (see bind)
         self.stats = {}
         self._scene_key, self._scene_shapes = None, []
+
+    # (the parameters read most: the rest are integrator.settings.<name>)
+    accuracy = property(lambda self: self.settings.accuracy)
+    radiance_accuracy = property(lambda self: self.settings.radiance_accuracy)
+    max_depth = property(lambda self: self.settings.max_depth)
+    hemisphere_samples = property(lambda self: self.settings.hemisphere_samples)
 
     def parameters(self) -> dict:
         """The plugin's parameters, as a dict ``mi.load_dict`` accepts."""
@@ -486,13 +492,6 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         np.add.at(img[..., 0], (y[inside], x[inside]), 1.0)
         return img
 
-
-# Every parameter reads as an attribute (integrator.accuracy, ...), from the
-# settings table
-for _p in params.PARAMETERS:
-    setattr(RadianceCacheSplatIntegrator, _p.name,
-            property(lambda self, _n=_p.name: getattr(self.settings, _n)))
-del _p
 
 _to_film = develop.to_film
 

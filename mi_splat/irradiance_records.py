@@ -23,8 +23,6 @@ box computation joins (:func:`mi_splat.splat.splat`).
 
 from __future__ import annotations
 
-import math
-
 import drjit as dr
 import mitsuba as mi
 
@@ -48,7 +46,7 @@ def _outer(color: mi.Color3f, v: mi.Vector3f) -> mi.Matrix3f:
 
 def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
                     accuracy: float, seed: int, path_integrator=None,
-                    routing: LightRouting | None = None, lookup=None, counters=None,
+                    routing: LightRouting | None = None, counters=None,
                     tag: str = 'irradiance'):
     """Compute one irradiance record per entry of ``points``.
 
@@ -74,7 +72,7 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
 
     def chunk(sub, c):
         rec, hit_rays = _compute_chunk(scene, routing, sub, settings, accuracy,
-                                       seed * 7919 + c, path_integrator, lookup, counters, tag)
+                                       seed * 7919 + c, path_integrator, counters, tag)
         per_hit[0] = hit_rays
         return rec, (len(sub) - sub.pad) * settings.strat.count
     records, rays = chunked(points, settings, RecordSet, chunk)
@@ -99,19 +97,14 @@ GRAZING_P = 8.0
 GRAZING_CAP = 1e30
 
 
-def _luminance(r, g, b):
-    """Rec. 709 luminance of (sums of) RGB values."""
-    return 0.2126 * r + 0.7152 * g + 0.0722 * b
-
-
 def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator,
-                   lookup, counters, tag):
+                   counters, tag):
     """The records of one chunk of ``points`` (unevaluated) and the shadow
     rays per hit."""
     M, N = settings.strat.M, settings.strat.N
     seed_u = jit.one(mi.UInt32, seed & 0xFFFFFFFF)
     L, r, per_hit = trace(scene, routing, points, settings, seed,
-                          lambda lane, cell: jitter(lane, seed_u), path_integrator, lookup=lookup)
+                          lambda lane, cell: jitter(lane, seed_u), path_integrator)
     v = jit.values(mi.Float, pi_over_count=dr.pi / (M * N), count=float(M * N),
                    grazing=settings.grazing_bound, sector=settings.sector_bound,
                    accuracy=accuracy, limit=GRADIENT_LIMIT)
@@ -124,28 +117,13 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     # (the records counted: not those computed only to keep arrays two wide;
     # the mask is there in every pass, so that they all have the same kernel)
     live = dr.arange(mi.UInt32, K) < jit.one(mi.UInt32, K - pad)
-    sums = _record_sums(points, L, r, M, N, seed_u, near, v.sector, N >= SECTORS,
-                        settings.radius)
+    sums = _record_sums(points, L, r, M, N, seed_u, near, v.sector, N >= SECTORS)
 
     # --------------------------- Record fields ---------------------------
     E = mi.Color3f(sums['E']) * v.pi_over_count
     inv_r_sum = sums['inv_r']
-    count = v.count
-    if settings.radius == 'radiance':
-        # sqrt(E / K), K = sum L / r^2 (luminance): the distance at which a
-        # change of the irradiance reaches its own size, from the light the
-        # nearby surfaces actually send; the harmonic mean for uniform light
-        lum = _luminance(*sums['E'])
-        Kr = sums['lum_r2']
-        R = dr.select((Kr > 0) & (lum > 0), dr.sqrt(lum / dr.maximum(Kr, 1e-30)), dr.inf)
-        R = dr.select((lum <= 0) & (inv_r_sum > 0), count / inv_r_sum, R)   # (no light)
-    elif settings.radius == 'hemicube':
-        # the harmonic mean over the rings a rasterized hemisphere sees
-        # (the paper's 64 x 64 hemisphere misses sin^2 theta > 0.8)
-        seen = count * (_seen_rings(M) / M)
-        R = dr.select(sums['inv_r_seen'] > 0, seen / sums['inv_r_seen'], dr.inf)
-    else:
-        R = dr.select(inv_r_sum > 0, count / inv_r_sum, dr.inf)   # harmonic mean distance
+    # R_k: the harmonic mean distance of the rays' hits (Ward 1988)
+    R = dr.select(inv_r_sum > 0, v.count / inv_r_sum, dr.inf)
     if settings.grazing_bound > 0:
         # R_k <= grazing_bound x the nearest surface the record sees at
         # grazing angles: an open-floor record's sphere (a R_k) stops short
@@ -192,23 +170,14 @@ def _soft_nearest(sum_rp):
     return dr.select(sum_rp > 0, dr.power(dr.maximum(sum_rp, 1e-30), -1.0 / GRAZING_P), dr.inf)
 
 
-def _seen_rings(M):
-    """The rings j with sin^2 theta <= 0.8 (a rasterized hemisphere's view)."""
-    return max(1, int(math.floor(0.8 * M + 1e-6)))
-
-
 @dr.syntax
-def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_columns,
-                 radius='harmonic'):
+def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_columns):
     """Per record (one lane each): the sums over its M x N cells of the
     irradiance, inverse distances, rotational and translational gradient
     terms, as a dict: ``E`` (Color3f), ``grad_r``, ``grad_t`` (Matrix3f,
     row-major per channel), ``inv_r`` (sum of 1/r), ``inv_rp_low`` (of
-    r^-GRAZING_P over the rings with sin^2 theta >= 1/2), ``hits`` (rays that
-    hit a surface), and, for the ``radius`` rules that read them,
-    ``lum_r2`` (of the luminance over r^2: ``'radiance'``) and
-    ``inv_r_seen`` (of 1/r over the rings with sin^2 theta <= 0.8:
-    ``'hemicube'``); 0 otherwise.
+    r^-GRAZING_P over the rings with sin^2 theta >= 1/2) and ``hits`` (rays
+    that hit a surface).
 
     The lane walks its columns k = 0..N-1 and, in each, the rings j =
     0..M-1, so cell (j-1, k) is the previous iteration's value and only cell
@@ -221,7 +190,7 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
     centre lies in."""
     K = dr.width(points.n)
     rec = dr.arange(mi.UInt32, K)
-    nv = jit.values(mi.UInt32, M=M_host, N=N_host, low=M_host // 2, seen=_seen_rings(M_host))
+    nv = jit.values(mi.UInt32, M=M_host, N=N_host, low=M_host // 2)
     M, N = dr.maximum(nv.M, 1), dr.maximum(nv.N, 1)
     by_n = jit.Hidden(jit.Divisor(N_host))      # (not loop state)
     Mf, Nf = mi.Float(M), mi.Float(N)
@@ -235,9 +204,6 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
     gr = dr.zeros(mi.Matrix3f, K)
     gt = dr.zeros(mi.Matrix3f, K)
     inv_r = mi.Float(0.0)
-    lum_r2 = mi.Float(0.0)
-    inv_r_seen = mi.Float(0.0)
-    radiance, hemicube = radius == 'radiance', radius == 'hemicube'   # (else they stay 0)
     inv_rp_low = mi.Float(0.0)
     hits = mi.UInt32(0)
     sector_sum = mi.Float(0.0)       # (by_columns: the current sector's grazing sum)
@@ -255,8 +221,6 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
         cgr = dr.zeros(mi.Matrix3f, K)
         cgt = dr.zeros(mi.Matrix3f, K)
         c_inv_r = mi.Float(0.0)
-        c_lum_r2 = mi.Float(0.0)
-        c_inv_r_seen = mi.Float(0.0)
         c_inv_rp_low = mi.Float(0.0)
         L_prev = mi.Color3f(0.0)
         r_prev = mi.Float(dr.inf)
@@ -291,13 +255,8 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
             cgr += _outer(L_j * (pi_s * _ring_tan(jf, Mf)), v_phi)
             cE += L_j
             c_inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
-            if hemicube:
-                c_inv_r_seen += dr.select(j < nv.seen, dr.rcp(r_j), 0.0)
             c_inv_rp_low += dr.select(j >= nv.low, dr.minimum(dr.power(dr.rcp(r_j), GRAZING_P),
                                                               GRAZING_CAP), 0.0)
-            if radiance:
-                lum_j = _luminance(L_j[0], L_j[1], L_j[2])
-                c_lum_r2 += lum_j * dr.rcp(dr.square(dr.maximum(r_j, 1e-7)))
             hits += dr.select(dr.isfinite(r_j), 1, 0)
             L_prev = L_j
             r_prev = r_j
@@ -307,8 +266,6 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
         gr += cgr
         gt += cgt
         inv_r += c_inv_r
-        lum_r2 += c_lum_r2
-        inv_r_seen += c_inv_r_seen
         inv_rp_low += c_inv_rp_low
         if near is not None:
             if by_columns:
@@ -327,5 +284,5 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
                     sector += 1
         k += 1
 
-    return {'E': E, 'grad_r': gr, 'grad_t': gt, 'inv_r': inv_r, 'lum_r2': lum_r2,
-            'inv_r_seen': inv_r_seen, 'inv_rp_low': inv_rp_low, 'hits': hits}
+    return {'E': E, 'grad_r': gr, 'grad_t': gt, 'inv_r': inv_r, 'inv_rp_low': inv_rp_low,
+            'hits': hits}

@@ -62,10 +62,8 @@ class RecordKind:
     hit_rays = 0
 
     def compute(self, scene: mi.Scene, points: RecordPoints, seed: int,
-                settings: RecordSettings | None = None, lookup=None, counters=None):
-        """``(records, rays)``: one record per entry of ``points``;
-        ``lookup`` (records, grid, weighting) lets the cache serve the light
-        of the records' hits beyond one bounce (``multibounce='cache'``).
+                settings: RecordSettings | None = None, counters=None):
+        """``(records, rays)``: one record per entry of ``points``.
         With ``counters`` (:class:`mi_splat.jit.Counters`) the records may
         be left unevaluated, and ``rays`` counts the hemisphere rays only:
         the hits are counted in ``counters`` (``<name>_hits``, each casting
@@ -102,12 +100,12 @@ class IrradianceKind(RecordKind):
     def serves(self, gb):
         return gb.valid
 
-    def compute(self, scene, points, seed, settings=None, lookup=None, counters=None):
+    def compute(self, scene, points, seed, settings=None, counters=None):
         settings = settings or self.settings
         self.hit_rays = hit_rays(self.routing) + settings.extra_bounces
         records, rays = irradiance_records.compute_records(
             scene, points, settings, self.accuracy, seed=seed,
-            path_integrator=self.path, routing=self.routing, lookup=lookup,
+            path_integrator=self.path, routing=self.routing,
             counters=counters, tag=self.name)
         if not self.gradients:
             records.grad_r = dr.zeros(mi.Matrix3f, len(records))
@@ -140,10 +138,10 @@ class RadianceKind(RecordKind):
     def serves(self, gb):
         return gb.mat != NONE
 
-    def compute(self, scene, points, seed, settings=None, lookup=None, counters=None):
+    def compute(self, scene, points, seed, settings=None, counters=None):
         records, rays = radiance_records.compute_radiance_records(
             scene, points, settings or self.settings, self.materials.order, self.accuracy,
-            seed=seed, path_integrator=self.path, routing=self.routing, lookup=lookup,
+            seed=seed, path_integrator=self.path, routing=self.routing,
             counters=counters, tag=self.name)
         if not self.gradients:
             records.grad_s = dr.zeros(mi.Float, dr.width(records.grad_s))

@@ -28,9 +28,8 @@ import mitsuba as mi
 
 from . import direct, gbuffer, hsh, jit, placement, settings as params
 from .gbuffer import GBuffer, SampleGrid
-from .brdf import NOT_DIFFUSE
-from .gather import clamp_to_neighbours, gather, lookup
-from .hemisphere import RecordPoints, RecordSettings, radius_bounds
+from .gather import lookup
+from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
 from .splat import TILE, SplatBuffer, SplatTarget
 from .strata import PixelStrata
@@ -146,23 +145,10 @@ class KindRun:
         self.seed = int(seed)
         self.cached = len(kind.cache)
         self.buffer = SplatBuffer(target.grid.count)
-        self.valid = kind.serves(target.gb)
-        # the samples whose coverage placement seeks ('sample': every one;
-        # 'pixel': each pixel's first, and those across a silhouette from it)
-        self.seek = self.valid & _coverage_samples(target.gb, target.grid, settings.coverage)
+        self.valid = self.seek = kind.serves(target.gb)    # (placement covers every one)
         self.max_new = max(0, settings.max_records - self.cached)
-        self.neighbour_clamp = settings.neighbour_clamp and kind.name == 'irradiance'
         self.work = {}
         self.made = []          # this render's records so far
-        self.source = None      # the irradiance run whose records serve hits (multibounce)
-
-    def so_far(self):
-        return _so_far(self.kind, self.made)
-
-    def lookup(self):
-        """:func:`mi_splat.gather.lookup` of the records so far, for
-        ``multibounce='cache'``."""
-        return lookup(self.so_far(), self.kind.weighting)
 
     def release(self):
         """Free the splat buffer and the G-buffer (what the stages after
@@ -186,12 +172,8 @@ class KindRun:
         is reproducible and its passes are independent."""
         with self.timer(self.kind.stages[0]):
             key = (self.seed, self.cached, pass_index) + self.kind.seed_tag
-            lookup = self.source.lookup() if self.source is not None else None
             records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF,
-                                              lookup=lookup, counters=self.counters)
-            if self.neighbour_clamp and records is not None and len(records):
-                records.eval()
-                self._clamp(records, points)
+                                              counters=self.counters)
             # (the records are computed in the kernel of their splat boxes)
             prepared = self.kind.prepare(records, self.target, self.counters)
         self.splat(prepared, prepared=True)
@@ -200,19 +182,6 @@ class KindRun:
             records = records.gather(dr.arange(mi.UInt32, len(records) - pad))
         self.made.append(records)
         return records, rays
-
-    def _bounds(self, points):
-        """The screen-space bounds on the radii R_k of records at ``points``."""
-        return radius_bounds(points, self.kind.settings, self.kind.accuracy)
-
-    def _clamp(self, records, points):
-        """Neighbour clamping of new irradiance records' radii against every
-        record so far (:func:`mi_splat.gather.clamp_to_neighbours`), never
-        below the screen-space minimum."""
-        lo, _ = self._bounds(points)
-        records.R = dr.maximum(clamp_to_neighbours(records, self.so_far()),
-                               dr.minimum(lo, records.R))
-        dr.eval(records.R)
 
     def concat(self, parts):
         return self.kind.cache.RECORDS.concat(parts)
@@ -232,7 +201,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
 
     materials = ctx.materials if glossy else None
     # (a lean G-buffer: record points are completed at the picks)
-    lean = bool(kinds) and not settings.chain_records
+    lean = bool(kinds)
 
     def points(index):
         """The record points of samples ``index`` of the lean G-buffer."""
@@ -243,16 +212,13 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     with timer('gbuffer'):                                            # Step 1
         gb = gbuffer.build(scene, sensor, sampler, grid, materials=materials,
                            strata=strata(grid, seed, 1),
-                           rays=glossy or settings.coverage == 'pixel', lean=lean,
+                           rays=glossy, lean=lean,
                            evaluate=False)
         target = SplatTarget.of(gb, sensor, grid, evaluate=False)
         for k in kinds:
             counters.add(f'{k.name}_served', 1, k.serves(gb))
         gb.eval()                   # (one kernel: the G-buffer, its tiles, the served samples)
     runs = [KindRun(k, scene, target, timer, seed, settings, counters) for k in kinds]
-    if settings.multibounce == 'cache' and runs and runs[0].kind.name == 'irradiance':
-        for run in runs:
-            run.source = runs[0]
     for run in runs:                                                  # Step 2
         run.splat(run.kind.cache.records)
     placed = _place(settings, gb, grid, runs, timer, budget,           # Steps 3, 4
@@ -268,8 +234,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     for run in runs:
         run.release()
     del target
-    gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole', 'rho', 'valid', 'mat',
-                 *(('footprint', 'ng') if settings.chain_records else ()))
+    gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole', 'rho', 'valid', 'mat')
 
     with timer('direct'):
         Ld = _direct(ctx, settings, sensor, grid, seed, counters)
@@ -326,32 +291,12 @@ def strata(grid, seed, per_sample, index=None):
     return PixelStrata(lane, grid.spp * per_sample, direct._seed_of(seed))
 
 
-def _coverage_samples(gb: GBuffer, grid, coverage: str) -> mi.Bool:
-    """The samples placement must cover.  'sample': all.  'pixel': the first
-    valid sample of each pixel, and any sample across a silhouette from it
-    (a depth more than 10% apart, or normals more than 30 degrees apart):
-    the other samples of a pixel lie on the same surface, close to the
-    first, and take the records that cover it (where none reaches one, the
-    hole-filling estimate)."""
-    if coverage == 'sample' or grid.spp == 1:
-        return mi.Bool(True)
-    i = dr.arange(mi.UInt32, grid.count)
-    first = grid.dev.by_spp.div(i) * grid.dev.spp
-    v0 = dr.gather(mi.Bool, gb.valid, first)
-    p0 = dr.gather(mi.Point3f, gb.p, first)
-    n0 = dr.gather(mi.Vector3f, gb.n, first)
-    t = dr.norm(gb.p - gb.o)
-    t0 = dr.norm(p0 - gb.o)
-    across = (dr.abs(t - t0) > 0.1 * t0) | (dr.dot(gb.n, n0) < 0.866)
-    return (i == first) | ~v0 | across
-
-
 def _place(settings, gb, grid, runs, timer, budget=None, points=None):
     if settings.placement == 'parallel':
         placed = placement.place_parallel(gb, grid, runs, start_cell=settings.max_radius,
                                           max_passes=settings.max_passes, timer=timer,
                                           budget=budget, min_cell=max(
-                                              1.0, placement.MIN_CELL * settings.min_radius),
+                                              1.0, settings.min_cell * settings.min_radius),
                                           points=points)
     else:
         placed = placement.place_sequential(gb, grid, runs, points)
@@ -389,12 +334,10 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
     if count == 0:
         return mi.Color3f(0.0), 0
 
-    cache_lookup, chain_rays = None, 0
+    cache_lookup = None
     irradiance = [k for k in kinds if k.name == 'irradiance']
     if settings.chain_gather and irradiance and ctx.record_settings.extra_bounces:
         kind = irradiance[0]
-        if settings.chain_records:
-            chain_rays = _chain_records(ctx, settings, kind, sampler, gb, grid)
         cache_lookup = lookup(kind.cache.records, kind.weighting)
 
     def incident(s, ray, active):
@@ -408,71 +351,7 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
         Lt += direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.whole,
                                   settings.trace_samples, incident, mi.BSDFFlags.All)
     dr.eval(Lt)
-    return mi.Color3f(Lt), count * settings.trace_samples * 2 + chain_rays
-
-
-def _chain_records(ctx, settings, kind, sampler, gb, grid) -> int:
-    """Records where traced lobes lead: one BSDF sample of each traced
-    sample's lobes finds the surface it reaches; where that surface receives
-    irradiance records and no record reaches it (a gather finds none), new
-    records are placed by the image's own passes
-    (:func:`mi_splat.placement.place_parallel`, the points picked by the
-    pixels they come from), so that the gathers of :func:`_traced` find
-    records there.  Returns the rays."""
-    scene = ctx.scene
-    active = gb.traced
-    si = scene.ray_intersect(mi.Ray3f(gb.o, gb.d), ray_flags=mi.RayFlags.All, coherent=True,
-                             active=active)
-    active &= si.is_valid()
-    lobes = mi.BSDFContext(mi.TransportMode.Radiance, NOT_DIFFUSE)
-    bs, weight = si.bsdf().sample(lobes, si, sampler.next_1d(active), sampler.next_2d(active),
-                                  active)
-    active &= (bs.pdf > 0) & dr.any(weight != 0)
-    ray2 = si.spawn_ray(si.to_world(bs.wo))
-    x = scene.ray_intersect(ray2, active)
-    _, served, n = gbuffer.record_surface(x, x.bsdf(), active & x.is_valid())
-    ng = mi.Vector3f(dr.select(dr.dot(x.n, ray2.d) < 0, x.n, -x.n))
-    # one pixel at the chain's length (a planar mirror's image of it), on
-    # the surface the chain reaches (gbuffer.pixel_footprint)
-    t1 = dr.maximum(si.t, 1e-6)
-    pixel = gbuffer.foreshortened(gb.footprint, gb.ng, gb.d, inverse=True)
-    footprint = gbuffer.foreshortened(pixel * (t1 + dr.select(served, x.t, 0.0)) / t1,
-                                      ng, ray2.d)
-    points = RecordPoints(mi.Point3f(x.p), n, ng, footprint)
-    dr.eval(points.p, n, ng, footprint, served)
-    run = _ChainRun(kind, scene, points, served, settings.max_records)
-    result, = placement.place_parallel(points, grid, [run], start_cell=settings.max_radius,
-                                       max_passes=settings.max_passes)
-    kind.cache.append(result.records, kind.accuracy)
-    return 2 * int(dr.count(gb.traced)[0]) + result.rays
-
-
-class _ChainRun:
-    """The points traced lobes lead to, as placement sees a kind of record
-    (:class:`KindRun`'s interface): those that receive records and that no
-    record reaches yet are uncovered."""
-
-    def __init__(self, kind, scene, points: RecordPoints, served, max_records: int):
-        self.kind, self.scene, self.points, self.served = kind, scene, points, served
-        self.cached = len(kind.cache)
-        self.max_new = max(0, max_records - self.cached)
-        self.made = []
-
-    def uncovered(self) -> mi.Bool:
-        found = lookup(_so_far(self.kind, self.made), self.kind.weighting)
-        if found is None:
-            return mi.Bool(self.served)
-        _, w = gather(*found, self.points.p, self.points.n, self.served)
-        return self.served & (w < self.kind.weighting.coverage)
-
-    def add(self, points, pass_index: int):
-        key = (-2, self.cached + sum(len(m) for m in self.made), pass_index)
-        records, rays = self.kind.compute(self.scene, points, hash(key) & 0x7FFFFFFF)
-        self.made.append(records)
-        return records, rays
-
-    def concat(self, parts):
-        return self.kind.cache.RECORDS.concat(parts)
+    return mi.Color3f(Lt), count * settings.trace_samples * 2
 
 
 def _cached_light(gb, grid, runs, names=None, holes=True) -> dict:

@@ -27,7 +27,6 @@ from .gbuffer import GBuffer, SampleGrid
 from .hemisphere import RecordPoints
 
 SHRINK = 0.7            # cell size factor from one pass to the next
-MIN_CELL = 0.75         # the last passes' spacing, in units of the smallest splat radius
 FLOOR_PASSES = 8        # at most so many passes at that spacing, then on to one pixel,
 FLOOR_KEEP = 0.5        # ... or sooner, once a pass there leaves over half its samples
 PRIORITY_MUL = 2654435761  # odd: idx * PRIORITY_MUL mod 2^32 is a permutation
@@ -94,7 +93,7 @@ def place_parallel(gb: GBuffer, grid: SampleGrid, kinds: list, start_cell: float
     ``min_cell``.  Picks of one pass are computed together, blind to each
     other: picks closer than a record's splat radius mostly cover each
     other's samples, so ``min_cell`` near the smallest splat radius
-    (:data:`MIN_CELL`) spares those twins (measured in
+    (the setting ``min_cell``) spares those twins (measured in
     docs/measurements.md: a quarter fewer records at the same error, fewer
     than the paper's sequential scan).  The spacing shrinks on to one pixel
     once a pass at the floor leaves over :data:`FLOOR_KEEP` of its samples

@@ -16,7 +16,7 @@ from .records import RadianceRecordSet
 
 def compute_radiance_records(scene: mi.Scene, points: RecordPoints, settings: RecordSettings,
                              order: int, accuracy: float, seed: int, path_integrator=None,
-                             routing: LightRouting | None = None, lookup=None, counters=None,
+                             routing: LightRouting | None = None, counters=None,
                              tag: str = 'radiance'):
     """Compute one radiance record (HSH order ``order``) per entry of
     ``points``; ``accuracy`` is the radiance accuracy (for the radius clamp).
@@ -26,11 +26,11 @@ def compute_radiance_records(scene: mi.Scene, points: RecordPoints, settings: Re
     routing = routing or LightRouting(scene)
     return chunked(points, settings, RadianceRecordSet, lambda sub, c: _radiance_chunk(
         scene, routing, sub, settings, order, accuracy, seed * 7919 + c, path_integrator,
-        lookup, counters, tag))
+        counters, tag))
 
 
 def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, path_integrator,
-                   lookup=None, counters=None, tag='radiance'):
+                   counters=None, tag='radiance'):
     """Radiance records of a chunk (Krivanek et al. 2005).
 
     The M x N cells have equal solid angle (uniform, not cosine-distributed
@@ -64,7 +64,7 @@ def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, pat
     L, r, per_hit = trace(scene, routing, points, settings, seed,
                           lambda lane, cell: mi.Point2f(dr.gather(mi.Float, ux, cell),
                                                         dr.gather(mi.Float, uy, cell)),
-                          path_integrator, uniform=True, lookup=lookup)
+                          path_integrator, uniform=True)
     Ln = jit.read(L).T.reshape(K, M, N, 3).astype(np.float64)
     rn = jit.read(r).reshape(K, M, N).astype(np.float64)
     rays = K * S + int(np.count_nonzero(np.isfinite(rn))) * per_hit

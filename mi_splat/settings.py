@@ -20,6 +20,7 @@ import mitsuba as mi
 import numpy as np
 
 from . import hsh, lights
+from .records import SECTORS
 
 # min_radius='auto': this many pixels at a film of 1000 x 1000, scaled by the
 # square root of the film's size (docs/measurements.md, "The joint chart")
@@ -82,6 +83,7 @@ class Param:
     choices: tuple = ()
     auto: bool = False
     items: tuple = ()     # a ``str`` parameter that is a comma-separated list of these
+    experimental: bool = False  # set through ``experimental``, not documented in the table
 
     def read(self, props, values: dict):
         """The validated value of this parameter in ``props`` (Mitsuba
@@ -186,14 +188,6 @@ PARAMETERS = (
         "height) pixels (8 at 1000 x 1000, 5.7 at 512 x 512, 2.9 at 128 x 128; at most "
         "``max_radius``): the clamp's best size on the speed-against-accuracy chart grows "
         "as the square root of the image's (docs/measurements.md).")),
-    Param('radius', str, 'harmonic', choices=('harmonic', 'radiance', 'hemicube'), doc=(
-        "How an irradiance record's R_k comes from its rays: ``'harmonic'``, the "
-        "harmonic mean of their hit distances (Ward 1988, the paper); ``'radiance'``, "
-        "sqrt(E / sum L / r^2), which weighs each hit by the light it sends (a dark "
-        "occluder nearby shrinks R_k less than a bright one; equal to the harmonic-type "
-        "mean under uniform light); ``'hemicube'``, the harmonic mean over the rays with "
-        "sin^2 theta <= 0.8, what the paper's 64 x 64 rasterized hemisphere sees (larger R_k, "
-        "fewer records, more error: measured in docs/measurements.md).")),
     Param('grazing_bound', float, 6.7, lo=0.0, doc=(
         "Irradiance records' R_k at most this times the distance to the nearest surface "
         "the record's rays meet below 45 degrees' elevation (a soft minimum, never above "
@@ -205,17 +199,13 @@ PARAMETERS = (
         "reach of at most that distance at a = 0.15) was chosen with ``sector_bound`` and "
         "``min_radius`` on the joint chart of five scenes (docs/measurements.md).")),
     Param('sector_bound', float, 2.0, lo=0.0, doc=(
-        "Irradiance records' reach, toward each of 8 azimuth sectors of their tangent "
+        f"Irradiance records' reach, toward each of {SECTORS} azimuth sectors of their tangent "
         "plane, at most this times the distance to the nearest surface their rays meet "
         "there below 45 degrees' elevation (the soft minimum of ``grazing_bound``), "
         "applied after the screen-space clamps: a record stops at a ledge, a step or a "
         "wall foot in the directions where it saw one, and keeps its reach in the "
         "others (where ``grazing_bound`` shrinks it in all). Against the light that "
         "records held at ``min_radius`` leak across thin occluders. 0 turns it off.")),
-    Param('neighbour_clamp', bool, False, doc=(
-        "Neighbour clamping (Krivanek et al. 2006): each new irradiance record's R_k is "
-        "kept below R_j + |p_k - p_j| for every record j so far, never below the "
-        "screen-space minimum.")),
     Param('max_radius', float, 64.0, lo='min_radius', doc=(
         "Largest splat radius a R_k in pixels; it keeps open regions from being covered "
         "by a few blotchy records.")),
@@ -266,15 +256,14 @@ PARAMETERS = (
         "Most records of each kind the cache may hold; placement stops there and "
         "reports the samples left uncovered (``stats['uncovered']``).")),
     Param('max_passes', int, 64, lo=1, doc="Most placement passes per render."),
+    Param('min_cell', float, 0.75, lo=0.0, lo_open=True, doc=(
+        "The last placement passes' spacing, in units of the smallest splat radius "
+        "(``mi_splat.placement``: picks closer than a record's radius mostly cover each "
+        "other's samples; measured in docs/measurements.md, \"Fewer records\").")),
     Param('placement', str, 'parallel', choices=('parallel', 'sequential'), doc=(
         "``'parallel'``: passes of well-separated records computed in batches; "
         "``'sequential'``: the paper's pixel-by-pixel scan, one record at a time (a "
         "reference for small images only).")),
-    Param('coverage', str, 'sample', choices=('sample', 'pixel'), doc=(
-        "Which samples placement must cover (Eq. 10): ``'sample'``, every one; "
-        "``'pixel'``, the first of each pixel and those across a silhouette from it "
-        "(the rest take the records that cover their pixel's first sample, or the "
-        "hole-filling estimate where none reaches).")),
     Param('weighting', str, 'paper', choices=('paper', 'smooth'), doc=(
         "``'paper'``: accumulate w_k of Eq. (2), which jumps from 1/a to 0 at the edge "
         "of a record's sphere (the seams of classic irradiance caching can show as "
@@ -297,18 +286,6 @@ PARAMETERS = (
         "interpolated. 4 (1 before) from the documentation scenes at 128 px and equal time: "
         "the error of glass, metals and coatings 7-70% lower for 5-60% more time; adaptive "
         "refinement of the noisy pixels lost to it (docs/measurements.md).")),
-    Param('chain_records', bool, False, doc=(
-        "With ``chain_gather``: also place records where traced lobes lead and no "
-        "record reaches (in passes, as for the image), so that the gathers find records "
-        "there rather than tracing ``path`` on. Measured on mirror, glass and plastic "
-        "spheres at ``max_depth`` 6: up to twice the time, and lower error on glass only "
-        "(``docs/measurements.md``), hence off.")),
-    Param('multibounce', str, 'path', choices=('path', 'cache'), doc=(
-        "With ``max_depth`` > 3, how records get the light of their hemisphere rays' hits "
-        "beyond one bounce: ``'path'``, Mitsuba's ``path`` from each hit; ``'cache'``, "
-        "as classic irradiance caches do for several bounces, from the records placed "
-        "so far by a gather where they cover the hit (``path`` elsewhere, and for the "
-        "hits' other lobes). (A hit gets up to one bounce more than ``max_depth``.)")),
     Param('chain_gather', bool, True, doc=(
         "With ``max_depth`` > 3: where a traced lobe (a mirror, glass) leads the camera "
         "path to a surface the irradiance records cover, take its diffuse light beyond "
@@ -337,6 +314,27 @@ PARAMETERS = (
 )
 
 
+# The documented parameters are the table's first rows; the rest are typed
+# internal settings: levers chosen on the charts (their defaults are the
+# charts' winners) and switches that tests and benchmarks compare, set only
+# through the one documented parameter ``experimental`` ("name=value, ...").
+EXPERIMENTAL = ('min_radius', 'max_radius', 'grazing_bound', 'sector_bound', 'normal_weight',
+                'gradients', 'weighting', 'placement', 'min_cell', 'max_passes',
+                'direct_supersampling', 'direct_refine', 'trace_samples', 'hsh_order',
+                'max_hsh_order', 'chain_gather', 'band_samples', 'stage_timing')
+
+PARAMETERS = tuple(dataclasses.replace(p, experimental=p.name in EXPERIMENTAL)
+                   for p in PARAMETERS)
+DOCUMENTED = tuple(p for p in PARAMETERS if not p.experimental) + (Param(
+    'experimental', str, '', doc=(
+        "Internal settings for benchmarks and tests, as ``'name=value, ...'`` (their "
+        "defaults were chosen on the charts of docs/measurements.md; "
+        "docs/parameters.md lists them): " + ', '.join(f'``{n}``' for n in EXPERIMENTAL)
+        + ". An unknown name is an error.")),)
+_BY_NAME = {p.name: p for p in PARAMETERS}
+assert set(EXPERIMENTAL) <= set(_BY_NAME)
+
+
 def _check_both_direct_strategies(v):
     if v['emitter_samples'] + v['bsdf_samples'] == 0:
         raise ValueError("radiance_cache_splat: 'emitter_samples' and 'bsdf_samples' "
@@ -345,20 +343,98 @@ def _check_both_direct_strategies(v):
 
 CHECKS = (_check_both_direct_strategies,)   # rules over several parameters
 
+
+def _field_type(p: Param):
+    return (p.kind | str) if p.auto else p.kind
+
+
+@dataclass(frozen=True)
+class _SettingsBase:
+    def as_dict(self) -> dict:
+        """The documented parameters, and ``experimental`` with the internal
+        settings that differ from their defaults: what ``mi.load_dict``
+        takes to make the same integrator."""
+        out = {p.name: getattr(self, p.name) for p in PARAMETERS if not p.experimental}
+        out['experimental'] = format_experimental(
+            {n: getattr(self, n) for n in EXPERIMENTAL if getattr(self, n) != _BY_NAME[n].default})
+        return out
+
+    @property
+    def aov_layers(self) -> tuple:
+        return tuple(n for n in self.aovs.split(',') if n)
+
+
 Settings = dataclasses.make_dataclass(
-    'Settings', [(p.name, object) for p in PARAMETERS], frozen=True,
-    namespace={'__doc__': 'The validated parameters of one integrator (see PARAMETERS).',
-               'as_dict': lambda self: dataclasses.asdict(self),
-               'aov_layers': property(lambda self: tuple(
-                   n for n in self.aovs.split(',') if n))})
+    'Settings', [(p.name, _field_type(p)) for p in PARAMETERS], bases=(_SettingsBase,),
+    frozen=True, namespace={'__doc__': 'The validated parameters and internal settings of '
+                            'one integrator (see PARAMETERS).'})
+
+
+def format_experimental(values: dict) -> str:
+    """``{'min_radius': 4.0}`` as the ``experimental`` string ``'min_radius=4.0'``."""
+    def text(v):
+        return ('true' if v else 'false') if isinstance(v, bool) else str(v)
+    return ', '.join(f'{k}={text(v)}' for k, v in values.items())
+
+
+def split_experimental(params: dict) -> dict:
+    """``params`` (parameters and internal settings by name, as benchmarks
+    and tests write them) as plugin parameters: the internal settings joined
+    into ``experimental``."""
+    out = {k: v for k, v in params.items() if k not in EXPERIMENTAL}
+    internal = {**parse_experimental(out.pop('experimental', '')),
+                **{k: v for k, v in params.items() if k in EXPERIMENTAL}}
+    if internal:
+        out['experimental'] = format_experimental(internal)
+    return out
+
+
+def parse_experimental(text) -> dict:
+    """The ``experimental`` string as typed values (unvalidated: :func:`read`
+    checks them against their :class:`Param`)."""
+    if not isinstance(text, str):
+        raise ValueError("radiance_cache_splat: 'experimental' must be a string "
+                         f"'name=value, ...', got {text!r}")
+    out = {}
+    for item in (t.strip() for t in text.split(',')):
+        if not item:
+            continue
+        name, eq, value = (t.strip() for t in item.partition('='))
+        if not eq or name not in EXPERIMENTAL:
+            raise ValueError(f"radiance_cache_splat: 'experimental' entry {item!r}: expected "
+                             f"name=value with name one of {', '.join(EXPERIMENTAL)}")
+        kind = _BY_NAME[name].kind
+        if kind is bool and value.lower() in ('true', 'false'):
+            out[name] = value.lower() == 'true'
+        elif kind in (int, float) and value != 'auto':
+            try:
+                out[name] = float(value) if kind is float or '.' in value or 'e' in value \
+                    else int(value)
+            except ValueError:
+                out[name] = value       # (the Param's check names it)
+        else:
+            out[name] = value
+    return out
 
 
 def read(props=None) -> Settings:
-    """Validated :class:`Settings` from Mitsuba properties (or a dict)."""
+    """Validated :class:`Settings` from Mitsuba properties (or a dict).  A
+    name that is neither a documented parameter nor Mitsuba's own (``type``,
+    ``id``) is refused; an internal setting given as a parameter says how to
+    pass it."""
     props = props if props is not None else mi.Properties()
+    documented = {p.name for p in DOCUMENTED}
+    for key in props.keys():
+        if key in EXPERIMENTAL:
+            raise ValueError(f"radiance_cache_splat: '{key}' is an internal setting: pass it "
+                             f"as 'experimental': '{key}=...'")
+        if key not in documented and key not in ('type', 'id'):
+            raise ValueError(f"radiance_cache_splat: unknown parameter '{key}' (the parameters "
+                             f"are {', '.join(sorted(documented))})")
+    internal = parse_experimental(props.get('experimental', ''))
     values = {}
     for p in PARAMETERS:
-        values[p.name] = p.read(props, values)
+        values[p.name] = p.read(internal if p.experimental else props, values)
     for check in CHECKS:
         check(values)
     return Settings(**values)
@@ -366,13 +442,13 @@ def read(props=None) -> Settings:
 
 def rst_table() -> str:
     """The ``pluginparameters`` table of the plugin's docstring."""
-    return '.. pluginparameters::\n\n' + '\n\n'.join(p.rst() for p in PARAMETERS) + '\n'
+    return '.. pluginparameters::\n\n' + '\n\n'.join(p.rst() for p in DOCUMENTED) + '\n'
 
 
-def markdown_table() -> str:
+def markdown_table(params=None) -> str:
     """The parameter table as Markdown (``docs/parameters.md``)."""
     rows = ['| name | type | default | meaning |', '|---|---|---|---|']
-    for p in PARAMETERS:
+    for p in (DOCUMENTED if params is None else params):
         kind = f'{p.kind.__name__} or `auto`' if p.auto else p.kind.__name__
         default = f'`{p.default!r}`' if isinstance(p.default, str) else f'`{p.default}`'
         rows.append(f'| `{p.name}` | {kind} | {default} | {p.doc.replace("|", "/")} |')
@@ -384,3 +460,7 @@ if __name__ == '__main__':   # python -m mi_splat.settings > docs/parameters.md
           '`mi_splat/settings.py` (`python -m mi_splat.settings > docs/parameters.md`); '
           'invalid values raise a clear error when the scene or dict is loaded.\n')
     print(markdown_table(), end='')
+    print('\n## Internal settings (`experimental`)\n\nSet as `\'experimental\': '
+          '\'name=value, ...\'` by benchmarks and tests; the defaults are the charts\' '
+          'winners (docs/measurements.md).\n')
+    print(markdown_table([p for p in PARAMETERS if p.experimental]), end='')

@@ -35,7 +35,10 @@ def centre_camera(res):
 
 
 def splat_integrator(**params):
-    return mi.load_dict({'type': 'radiance_cache_splat', **params})
+    """``radiance_cache_splat`` with ``params``; internal settings among them
+    (:data:`mi_splat.settings.EXPERIMENTAL`) go through ``experimental``."""
+    from mi_splat import settings
+    return mi.load_dict({'type': 'radiance_cache_splat', **settings.split_experimental(params)})
 
 
 @pytest.fixture(scope='session')

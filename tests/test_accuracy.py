@@ -100,16 +100,3 @@ def test_glossy_error_falls_as_radiance_accuracy_tightens(glossy_errors):
 def test_glossy_indirect_is_the_radiance_cache(glossy_errors):
     """Leaving the radiance records' light out multiplies the wall's error."""
     assert glossy_errors['no_glossy'] > 4 * glossy_errors[0.2]['wall'], glossy_errors
-
-
-def test_radiance_weighted_radius(reference, errors):
-    """radius='radiance' (R_k = sqrt(E / sum L / r^2)) on the Cornell box at
-    128^2: within the bound, and no worse than the harmonic mean here
-    (measured at 256^2 x 16 spp: relMSE 4.4e-4 against 7.5e-4 at the same
-    record count and time; on the sun-and-sky Sponza it is worse at equal
-    time, hence not the default)."""
-    integ = splat_integrator(accuracy=0.15, emitter_samples=8, hemisphere_samples=512,
-                             radius='radiance')
-    img = np.array(mi.render(cornell(128), integrator=integ, spp=16, seed=0))
-    e = relmse(img, reference)
-    assert e < BOUND and e < 1.1 * errors[0.15], (e, errors[0.15])

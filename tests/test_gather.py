@@ -64,24 +64,6 @@ def test_empty_grid():
     assert float(w[0]) == 0 and float(E[0][0]) == 0
 
 
-@pytest.mark.slow
-def test_cached_multibounce_matches_path():
-    """multibounce='cache': records take their hits' light beyond one bounce
-    from the records placed so far (a gather), and the Cornell box at
-    max_depth 6 still matches `path` (mean within 1.5% at 96^2; measured
-    +0.5%, and +0.2% with multibounce='path'; at 48^2 both are 3% dark)."""
-    from conftest import SCENES
-    scene = mi.load_file(str(SCENES / 'cornell_box.xml'), res=96)
-    integ = splat_integrator(max_depth=6, multibounce='cache')
-    img = np.array(mi.render(scene, integrator=integ, spp=4, seed=1))
-    ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 6}),
-                             spp=2048, seed=2))
-    assert img.mean() == pytest.approx(ref.mean(), rel=0.015)
-    plain = splat_integrator(max_depth=6)
-    other = np.array(mi.render(scene, integrator=plain, spp=4, seed=1))
-    assert not np.allclose(img, other)              # the option does change the records
-
-
 def mirror_sphere_renders(option, values):
     """The mirror sphere of tests/test_materials.py at max_depth 6, rendered
     with ``option`` at each of ``values``: each render's sphere matches
@@ -108,32 +90,3 @@ def test_chain_gather_serves_the_far_side_of_a_mirror():
     1.2e-2 on the mirror sphere of tests/test_materials.py)."""
     out = mirror_sphere_renders('chain_gather', (True, False))
     assert out[True][0] < 0.5 * out[False][0], out
-
-
-def test_chain_records_fill_what_the_gather_misses():
-    """chain_records=True places records where a mirror's reflections land
-    and none reached: the cache grows, and the mirror sphere still matches
-    `path` (mean within 2%; measured +1.4%)."""
-    out = mirror_sphere_renders('chain_records', (False, True))
-    assert out[True][1] > out[False][1], out
-
-
-def test_neighbour_clamping_bounds_each_radius_by_its_elders():
-    """neighbour_clamp=True: every record's R_k is at most R_j + |p_k - p_j|
-    for every record j made before it (brute force over all pairs), and some
-    radii did shrink."""
-    scene = cornell(32)
-    out = {}
-    for on in (False, True):
-        integ = splat_integrator(hemisphere_samples=64, min_radius=1e-3, neighbour_clamp=on)
-        mi.render(scene, integrator=integ, spp=1, seed=2)
-        out[on] = integ.cache.to_numpy()
-    rec = out[True]
-    d = np.linalg.norm(rec['p'][:, None] - rec['p'][None], axis=-1)
-    bound = rec['R'][None, :] + d                       # [k, j]: R_j + |p_k - p_j|
-    earlier = np.tril(np.ones_like(d, bool), -1)        # j made before k
-    assert np.all((rec['R'][:, None] <= bound * (1 + 1e-4)) | ~earlier)
-    plain = out[False]
-    bound0 = plain['R'][None, :] + np.linalg.norm(plain['p'][:, None] - plain['p'][None], axis=-1)
-    earlier0 = np.tril(np.ones_like(bound0, bool), -1)
-    assert np.any((plain['R'][:, None] > bound0 * 1.01) & earlier0)   # the plain radii break it

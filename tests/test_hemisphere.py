@@ -139,22 +139,18 @@ def test_recomputed_records_keep_their_reach():
     assert not np.array_equal(after['E'], before['E'])
 
 
-@pytest.mark.parametrize('radius, expected', [
-    # r = h / cos(theta) under cosine-distributed rays: 1 / E[cos] = 3 / 2
-    ('harmonic', 1.5),
-    # the rings sin^2 theta <= 25/32 of 32 (a rasterized hemisphere's
-    # view): 1 / E[cos | sin^2 <= c] = 3 c / (2 (1 - (1 - c)^1.5))
-    ('hemicube', 3 * (25 / 32) / (2 * (1 - (7 / 32) ** 1.5)))])
-def test_harmonic_mean_distance_under_a_ceiling(radius, expected):
-    """A record on a floor under a ceiling at height 1 (analytic R_k)."""
+def test_harmonic_mean_distance_under_a_ceiling():
+    """A record on a floor under a ceiling at height 1: R_k is the harmonic
+    mean distance, r = h / cos(theta) under cosine-distributed rays, so
+    1 / E[cos] = 3 / 2 (analytic)."""
+    expected = 1.5
     scene = mi.load_dict({
         'type': 'scene',
         'ceiling': {'type': 'rectangle',
                     'to_world': T().translate([0, 1, 0]).rotate([1, 0, 0], 90).scale(1e4),
                     'bsdf': {'type': 'diffuse'}},
         'light': {'type': 'point', 'position': [0, 0.5, 0]}})
-    settings = RecordSettings(Stratification(32, 64), min_radius=1e-6, max_radius=1e6,
-                              radius=radius)
+    settings = RecordSettings(Stratification(32, 64), min_radius=1e-6, max_radius=1e6)
     pts = RecordPoints(mi.Point3f(0, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 1, 0),
                        mi.Float(1.0))
     R = compute_records(scene, pts, settings, 1.0, seed=3)[0].to_numpy()['R'][0]

@@ -37,12 +37,14 @@ def test_both_direct_strategies_off_is_rejected():
 
 
 def test_unknown_parameter_is_rejected():
-    with pytest.raises(Exception, match='unreferenced'):
+    with pytest.raises(Exception, match="unknown parameter 'acuracy'"):
         splat_integrator(acuracy=0.1)
 
 
 def test_integer_for_float_parameter_is_accepted():
-    assert splat_integrator(min_radius=3, max_radius=30).max_radius == 30.0
+    integ = splat_integrator(accuracy=1, min_radius=3, max_radius=30)
+    assert integ.accuracy == 1.0 and isinstance(integ.accuracy, float)
+    assert integ.settings.max_radius == 30.0 and isinstance(integ.settings.max_radius, float)
 
 
 def test_scene_without_emitters_is_black():

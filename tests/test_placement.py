@@ -33,21 +33,23 @@ def test_parallel_close_to_sequential(res, a, spp):
     assert passes['parallel'] <= 20 and passes['parallel'] * 5 < counts['parallel'], passes
 
 
-def test_last_passes_keep_picks_a_splat_radius_apart(monkeypatch):
+DEFAULT_CELL = read().min_cell
+
+
+def test_last_passes_keep_picks_a_splat_radius_apart():
     """Picks of one pass are computed blind to each other: with the passes'
-    spacing floored near the smallest splat radius (placement.MIN_CELL)
+    spacing floored near the smallest splat radius (the setting min_cell)
     there are fewer twin records than with a one-pixel floor, and no more
     than the sequential scan makes, every sample still covered (on the
     sun-and-sky Sponza, whose columns and arches leave slivers to the last
     passes; 810, 948 and 864 records when written)."""
     scene = mi.load_file(str(SCENES / 'sponza_sun_sky.xml'), res=80)
     counts = {}
-    for name, mode, min_cell in (('floored', 'parallel', placement.MIN_CELL),
+    for name, mode, min_cell in (('floored', 'parallel', DEFAULT_CELL),
                                  ('one pixel', 'parallel', 0.25),
-                                 ('sequential', 'sequential', placement.MIN_CELL)):
-        monkeypatch.setattr(placement, 'MIN_CELL', min_cell)
+                                 ('sequential', 'sequential', DEFAULT_CELL)):
         integ = splat_integrator(accuracy=0.15, hemisphere_samples=32, placement=mode,
-                                 min_radius=4)
+                                 min_radius=4, min_cell=min_cell)
         mi.render(scene, integrator=integ, spp=2, seed=3)
         assert integ.stats['uncovered'] == 0
         counts[name] = integ.stats['records']
@@ -55,16 +57,15 @@ def test_last_passes_keep_picks_a_splat_radius_apart(monkeypatch):
     assert counts['floored'] <= counts['sequential'], counts
 
 
-def test_floor_ends_where_passes_at_it_cover_little(monkeypatch):
+def test_floor_ends_where_passes_at_it_cover_little():
     """Thin poles: after the first passes what is left is slivers that a
     pass at the floor barely dents; the floor ends at once there, so
     placement takes hardly more passes than without it, and no more
     records."""
     scene = lawn(64, poles=300)
     out = {}
-    for name, min_cell in (('floored', placement.MIN_CELL), ('one pixel', 0.25)):
-        monkeypatch.setattr(placement, 'MIN_CELL', min_cell)
-        integ = splat_integrator(accuracy=0.15, hemisphere_samples=32)
+    for name, min_cell in (('floored', DEFAULT_CELL), ('one pixel', 0.25)):
+        integ = splat_integrator(accuracy=0.15, hemisphere_samples=32, min_cell=min_cell)
         mi.render(scene, integrator=integ, spp=2, seed=3)
         assert integ.stats['uncovered'] == 0
         out[name] = (integ.stats['records'], integ.stats['passes'])

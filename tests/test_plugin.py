@@ -61,12 +61,16 @@ def test_scalar_variant_gets_clear_error_and_switching_back_works():
 
 
 def test_docstring_has_parameter_table():
-    from mi_splat.settings import PARAMETERS
+    """The plugin's docstring is a Mitsuba parameter table of the documented
+    parameters (those of test_settings.README_DEFAULTS) and no internal
+    setting."""
+    from test_settings import README_DEFAULTS
     doc = type(splat_integrator()).__doc__
     assert '.. pluginparameters::' in doc
-    for p in PARAMETERS:
-        assert f'* - {p.name}\n' in doc, p.name
-    assert doc.count('(Default:') == len(PARAMETERS)
+    for name in README_DEFAULTS:
+        assert f'* - {name}\n' in doc, name
+    assert doc.count('(Default:') == len(README_DEFAULTS)
+    assert '* - min_radius\n' not in doc
 
 
 @pytest.mark.parametrize('hide', [False, True])

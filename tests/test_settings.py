@@ -1,14 +1,28 @@
-"""Every parameter of the settings table: its default, its bounds, its
-choices and its error message, at load time."""
+"""Every parameter and internal setting of the settings table: its
+default, its bounds, its choices and its error message, at load time; the
+documented parameters are the ones the README promises."""
 
 import math
 
 import pytest
 
 from conftest import splat_integrator
-from mi_splat.settings import PARAMETERS, read
+from mi_splat.settings import DOCUMENTED, PARAMETERS, read
 
 BY_NAME = {p.name: p for p in PARAMETERS}
+
+# What the README's parameter table promises a user (written here, not
+# read from the table: a changed default or a new parameter fails)
+README_DEFAULTS = {'accuracy': 0.15, 'max_depth': 3, 'hemisphere_samples': 512,
+                   'direct_light': 'auto', 'emitter_samples': 1, 'bsdf_samples': 1,
+                   'hide_emitters': False, 'max_records': 500_000, 'radiance_accuracy': 0.2,
+                   'aovs': '', 'experimental': ''}
+
+
+def test_documented_parameters_are_the_readme_s():
+    assert [p.name for p in DOCUMENTED] == list(README_DEFAULTS)
+    assert splat_integrator().parameters() == README_DEFAULTS
+    assert len(DOCUMENTED) <= 12
 
 
 def rejected(name, value):
@@ -20,20 +34,21 @@ def rejected(name, value):
 
 @pytest.mark.parametrize('p', PARAMETERS, ids=[p.name for p in PARAMETERS])
 def test_parameter(p):
+    def value(**params):
+        return getattr(splat_integrator(**params).settings, p.name)
     integ = splat_integrator()
-    assert getattr(integ, p.name) == p.default
-    assert integ.parameters()[p.name] == p.default
+    assert getattr(integ.settings, p.name) == p.default
     if p.kind is bool:
         rejected(p.name, 'yes')
-        assert getattr(splat_integrator(**{p.name: not p.default}), p.name) == (not p.default)
+        assert value(**{p.name: not p.default}) == (not p.default)
         return
     if p.kind is str:
         rejected(p.name, 'no-such-choice')
-        for value in p.choices or p.items:
-            assert getattr(splat_integrator(**{p.name: value}), p.name) == value
+        for v in p.choices or p.items:
+            assert value(**{p.name: v}) == v
         return
     rejected(p.name, 'many')
-    lo = integ.parameters()[p.lo] if isinstance(p.lo, str) else p.lo
+    lo = getattr(integ.settings, p.lo) if isinstance(p.lo, str) else p.lo
     lo_open = p.lo_open
     if lo == 'auto':             # bounded by an 'auto' parameter: positive at load time
         lo, lo_open = 0.0, True
@@ -43,10 +58,10 @@ def test_parameter(p):
         if p.hi is not None:
             ok = min(ok, p.hi)
         if ok not in p.exclude:
-            assert getattr(splat_integrator(**{p.name: ok}), p.name) == ok
+            assert value(**{p.name: ok}) == ok
     if p.hi is not None:
         rejected(p.name, p.hi + 1)
-        assert getattr(splat_integrator(**{p.name: p.hi}), p.name) == p.hi
+        assert value(**{p.name: p.hi}) == p.hi
     for value in p.exclude:
         rejected(p.name, value)
     if p.kind is int:
@@ -55,7 +70,7 @@ def test_parameter(p):
         rejected(p.name, math.nan)
         rejected(p.name, math.inf)
     if p.auto:
-        assert getattr(splat_integrator(**{p.name: 'auto'}), p.name) == 'auto'
+        assert value(**{p.name: 'auto'}) == 'auto'
 
 
 def test_parameters_round_trip():
@@ -69,7 +84,22 @@ def test_rules_over_several_parameters():
     with pytest.raises(ValueError, match='cannot both be 0'):
         read({'emitter_samples': 0, 'bsdf_samples': 0})
     with pytest.raises(ValueError, match="its 'min_radius'"):
-        read({'min_radius': 5.0, 'max_radius': 4.0})
+        read({'experimental': 'min_radius=5, max_radius=4'})
+
+
+def test_internal_settings_only_through_experimental():
+    """An internal setting given as a parameter says how to pass it; an
+    unknown name, inside ``experimental`` or out, is refused naming it."""
+    with pytest.raises(ValueError, match="'min_radius' is an internal setting: pass it as "
+                                         "'experimental': 'min_radius=...'"):
+        read({'min_radius': 4.0})
+    with pytest.raises(ValueError, match="unknown parameter 'radius'"):
+        read({'radius': 'hemicube'})
+    with pytest.raises(ValueError, match="entry 'neighbour_clamp=true'"):
+        read({'experimental': 'neighbour_clamp=true'})
+    s = read({'experimental': ' min_radius = 4, gradients=false ,placement=sequential'})
+    assert (s.min_radius, s.gradients, s.placement) == (4.0, False, 'sequential')
+    assert read({'experimental': s.as_dict()['experimental']}) == s
 
 
 def test_parameters_doc_is_the_table():

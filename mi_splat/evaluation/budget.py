@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass, field
 import mitsuba as mi
 import numpy as np
 
+from ..settings import split_experimental
 from .metrics import relmse
 from .sweep import timed_render
 
@@ -77,7 +78,7 @@ class Budget:
 
 
 def _render(scene, params, spp, seed, cache=None):
-    integ = mi.load_dict(params)
+    integ = mi.load_dict(split_experimental(params))
     if cache is not None:
         integ.use_cache(scene, *cache)
     img = np.array(mi.render(scene, integrator=integ, spp=spp, seed=seed))
@@ -93,7 +94,7 @@ def measure(scene, params: dict, reference, spp: int, seed: int = 1,
     params = {**params, 'type': 'radiance_cache_splat'}
     ref = reference.image
     # The render itself, timed warm
-    integ = mi.load_dict(params)
+    integ = mi.load_dict(split_experimental(params))
     _, first = timed_render(scene, integ, spp, seed)
     first_jit = integ.stats['jit']
     integ.clear_cache()
@@ -102,14 +103,14 @@ def measure(scene, params: dict, reference, spp: int, seed: int = 1,
     e0 = relmse(img0, ref)
 
     f = settings.direct_factor
-    conv = {**params, 'emitter_samples': integ.emitter_samples * f,
-            'bsdf_samples': integ.bsdf_samples * f}
+    conv = {**params, 'emitter_samples': integ.settings.emitter_samples * f,
+            'bsdf_samples': integ.settings.bsdf_samples * f}
     img1, _ = _render(scene, conv, spp, seed, (integ.cache, integ.radiance_cache))
     e1 = relmse(img1, ref)
 
     rays = integ.strat.count * settings.ray_factor
     rich = integ.recompute_records(scene, rays, seed)
-    conv = {**conv, 'hemisphere_samples': rays, 'trace_samples': integ.trace_samples * f}
+    conv = {**conv, 'hemisphere_samples': rays, 'trace_samples': integ.settings.trace_samples * f}
     img2, _ = _render(scene, conv, spp, seed, rich)
     e2 = relmse(img2, ref)
 
