@@ -41,13 +41,8 @@ def _peak_bytes() -> int:
 
 
 def _timed(render):
-    import drjit as dr
-    dr.sync_thread()
-    t = time.perf_counter()
-    img = render()
-    dr.eval(img)
-    dr.sync_thread()
-    return time.perf_counter() - t
+    from mi_splat.evaluation.timing import timed
+    return timed(render)[1]
 
 
 def sizes(values):

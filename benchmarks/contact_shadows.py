@@ -33,7 +33,7 @@ def main():
     mi.set_variant('llvm_ad_rgb')
     import mi_splat  # noqa: F401
     from mi_splat.evaluation.metrics import relmse
-    from mi_splat.evaluation.sweep import timed_render
+    from mi_splat.evaluation.timing import timed_render
     from mi_splat.reference import noise_relmse, reference
 
     scene_file = ROOT / 'scenes' / 'sponza_sun_sky.xml'

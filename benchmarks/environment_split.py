@@ -37,6 +37,7 @@ def main():
     import mi_splat  # noqa: F401
     from mi_splat import check, lights
     from mi_splat.evaluation.metrics import relmse
+    from mi_splat.evaluation.timing import timed
 
     docs = pathlib.Path(args.docs)
     search = [docs / 'common', docs / 'docs' / 'scenes']
@@ -53,7 +54,7 @@ def main():
         pth = mi.load_dict({'type': 'path', 'max_depth': depth})
         for spp in (int(s) for s in args.spp.split(',')):
             mi.render(scene, integrator=pth, spp=spp, seed=3)
-            img, t = check._timed(lambda: mi.render(scene, integrator=pth, spp=spp, seed=4))
+            img, t = timed(lambda: mi.render(scene, integrator=pth, spp=spp, seed=4))
             print(f'{name:28s} {spp:3d} spp  path                  {t:6.2f} s  relMSE '
                   f'{relmse(img, ref):.2e}  blurred {check.blurred_relmse(img, ref):.2e}',
                   flush=True)
@@ -64,7 +65,7 @@ def main():
                                       **params})
                 splat.render(scene, spp=spp, seed=0)
                 splat.clear_cache()
-                img, t = check._timed(lambda: splat.render(scene, spp=spp, seed=1))
+                img, t = timed(lambda: splat.render(scene, spp=spp, seed=1))
                 st = splat.stats
                 label = "direct_light='exact'" if how == 'exact' else f'RECORD_RELVAR {relvar}'
                 split = '; '.join(r['reason'] for r in st['lights'] if r['route'] == 'sampled')

@@ -80,7 +80,7 @@ def main(argv=None):
     from mi_splat.evaluation import denoise
     from mi_splat.evaluation.budget import measure
     from mi_splat.evaluation.metrics import equal_error_time, relmse
-    from mi_splat.evaluation.sweep import timed_render
+    from mi_splat.evaluation.timing import timed_render
     from mi_splat.reference import load_scene, reference
 
     scene_file = ROOT / 'scenes' / f'{args.scene}.xml'

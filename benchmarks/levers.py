@@ -54,7 +54,7 @@ def main():
     from mi_splat.settings import split_experimental
     from mi_splat.evaluation.metrics import relmse
     from mi_splat.evaluation.scenes import lawn
-    from mi_splat.evaluation.sweep import timed_render
+    from mi_splat.evaluation.timing import timed_render
     from mi_splat.reference import reference
 
     if args.scene == 'lawn':

@@ -93,7 +93,7 @@ def main():
     import mi_splat  # noqa: F401
     from mi_splat import gbuffer, splat
     from mi_splat.evaluation.metrics import relmse
-    from mi_splat.evaluation.sweep import timed_render
+    from mi_splat.evaluation.timing import timed_render
     from mi_splat.gbuffer import SampleGrid
     from mi_splat.reference import reference
     from mi_splat.settings import split_experimental

@@ -32,14 +32,13 @@ import json
 import math
 import pathlib
 import re
-import time
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 
 from .evaluation import denoise
 from .evaluation.metrics import relmse
+from .evaluation.timing import timed
 from .progress import progress
 from .reference import Reference, cached_halves, render_path
 from .settings import split_experimental
@@ -166,13 +165,6 @@ def _resize(scene, res: int) -> tuple:
     return tuple(int(v) for v in sensor.film().size())
 
 
-def _timed(render) -> tuple:
-    dr.sync_thread()
-    t = time.perf_counter()
-    img = np.array(render(), dtype=np.float32)
-    return img, time.perf_counter() - t
-
-
 def _luminance(img):
     img = np.asarray(img, np.float64)[..., :3]
     return img @ np.array([0.2126, 0.7152, 0.0722])
@@ -224,9 +216,9 @@ def score_scene(scene, row: Row, spp: int, reference, out_dir=None, params=None,
                               **split_experimental(params or {})})
         # (integrator.render: its errors reach here as they are raised;
         # mi.render's differentiable wrapper would turn them into another)
-        _, row.first_seconds = _timed(lambda: splat.render(scene, seed=0, spp=spp))
+        _, row.first_seconds = timed(lambda: splat.render(scene, seed=0, spp=spp))
         splat.clear_cache()
-        img, row.seconds = _timed(lambda: splat.render(scene, seed=1, spp=spp))
+        img, row.seconds = timed(lambda: splat.render(scene, seed=1, spp=spp))
     except Exception as e:  # noqa: BLE001
         row.status, row.reason = 'refused', _first_line(e)
         return row
@@ -236,9 +228,9 @@ def score_scene(scene, row: Row, spp: int, reference, out_dir=None, params=None,
     # path at equal time (its spp from a warm timed render at spp)
     pth = mi.load_dict({'type': 'path', 'max_depth': row.max_depth})
     mi.render(scene, integrator=pth, spp=1, seed=7)
-    same, t = _timed(lambda: mi.render(scene, integrator=pth, spp=spp, seed=8))
+    same, t = timed(lambda: mi.render(scene, integrator=pth, spp=spp, seed=8))
     row.path_spp = max(1, int(round(spp * row.seconds / max(t, 1e-9))))
-    ref_img, row.path_seconds = _timed(lambda: mi.render(scene, integrator=pth,
+    ref_img, row.path_seconds = timed(lambda: mi.render(scene, integrator=pth,
                                                          spp=row.path_spp, seed=9))
     ref = reference()
     row.reference_noise = ref.noise()

@@ -339,7 +339,7 @@ def _compare(args, scene, integrator, path):
     import mitsuba as mi
 
     from .evaluation.metrics import relmse, relmse_map
-    from .evaluation.sweep import timed_render
+    from .evaluation.timing import timed_render
     from .io import to_srgb8
     from .reference import reference
 

@@ -38,8 +38,11 @@ class RecordKind:
     gather; without ``gradients`` their gradients are zero."""
 
     name = ''
-    stages = ('', '')
-    seed_tag = ()      # tells the seeds of this kind's records from the others'
+    stages = ('', '')       # the stage names of computing and of splatting its records
+    seed_tag = ()           # tells the seeds of this kind's records from the others'
+    layer = ''              # the cached light it gives: 'diffuse' or 'glossy'
+    counts = ('', '')       # its stats: records in the cache, records new in the render
+    gathered = False        # whether traced chains gather its records (max_depth > 3)
 
     def __init__(self, cache: RecordCache, weighting: Weighting, settings: RecordSettings,
                  routing: LightRouting, gradients: bool, path_integrator=None):
@@ -89,6 +92,10 @@ class RecordKind:
         where ``holes`` says there may be such samples)."""
         raise NotImplementedError
 
+    def layers(self, buffer: SplatBuffer, normalised) -> dict:
+        """The AOV layers of its splat buffer (``develop.LAYERS``): none."""
+        return {}
+
     def filled(self, buffer, valid, grid, holes=True):
         return buffer.filled(self.weighting.covered(buffer, valid), valid, grid, holes)
 
@@ -96,6 +103,9 @@ class RecordKind:
 class IrradianceKind(RecordKind):
     name = 'irradiance'
     stages = ('records', 'splat')
+    layer = 'diffuse'
+    counts = ('records', 'new_records')
+    gathered = True
 
     def serves(self, gb):
         return gb.valid
@@ -124,11 +134,16 @@ class IrradianceKind(RecordKind):
         E = self.filled(buffer, gb.valid, grid, holes)
         return dr.select(gb.valid, gb.rho * dr.inv_pi * E, 0.0), E    # Eq. (6)
 
+    def layers(self, buffer, normalised):
+        return {'irradiance': mi.Color3f(normalised), 'weight': mi.Float(buffer.w)}
+
 
 class RadianceKind(RecordKind):
     name = 'radiance'
     stages = ('radiance_records', 'radiance_splat')
     seed_tag = (1,)
+    layer = 'glossy'
+    counts = ('radiance_records', 'new_radiance_records')
 
     def __init__(self, cache, weighting, settings, routing, gradients, path_integrator,
                  materials: GlossyMaterials):

@@ -335,10 +335,9 @@ def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
         return mi.Color3f(0.0), 0
 
     cache_lookup = None
-    irradiance = [k for k in kinds if k.name == 'irradiance']
-    if settings.chain_gather and irradiance and ctx.record_settings.extra_bounces:
-        kind = irradiance[0]
-        cache_lookup = lookup(kind.cache.records, kind.weighting)
+    gathered = [k for k in kinds if k.gathered]
+    if settings.chain_gather and gathered and ctx.record_settings.extra_bounces:
+        cache_lookup = lookup(gathered[0].cache.records, gathered[0].weighting)
 
     def incident(s, ray, active):
         return chain_radiance(ctx.scene, ctx.routing, s, ray,
@@ -360,14 +359,17 @@ def _cached_light(gb, grid, runs, names=None, holes=True) -> dict:
     and, where the layers ``names`` (default all) ask for them, the
     normalised irradiance and the weight sums.  ``holes``: whether some
     served sample may be uncovered (hole-filled)."""
-    out = {run.kind.name: run.kind.outgoing(run.buffer, gb, grid, holes) for run in runs}
-    diffuse, E = out.get('irradiance', (mi.Color3f(0.0), mi.Color3f(0.0)))
-    cached = {'diffuse': diffuse, 'glossy': out.get('radiance', (mi.Color3f(0.0), None))[0]}
-    if names is None or 'irradiance' in names:
-        cached['irradiance'] = mi.Color3f(E)
-    if names is None or 'weight' in names:
-        cached['weight'] = mi.Float(runs[0].buffer.w) if runs and \
-            runs[0].kind.name == 'irradiance' else dr.zeros(mi.Float, grid.count)
+    cached, layers = {}, {}
+    for run in runs:
+        L, normalised = run.kind.outgoing(run.buffer, gb, grid, holes)
+        cached[run.kind.layer] = cached[run.kind.layer] + L if run.kind.layer in cached else L
+        layers.update(run.kind.layers(run.buffer, normalised))
+    for name, zero in (('diffuse', mi.Color3f(0.0)), ('glossy', mi.Color3f(0.0)),
+                       ('irradiance', mi.Color3f(0.0)),
+                       ('weight', dr.zeros(mi.Float, grid.count))):
+        value = cached.get(name, layers.get(name, zero))
+        if name in ('diffuse', 'glossy') or names is None or name in names:
+            cached[name] = value
     if holes:
         dr.eval(*cached.values())       # (the hole filling reads across the image)
     return cached
@@ -405,15 +407,11 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
            glossy, counts: dict) -> RenderStats:
     """The render's :class:`RenderStats`; ``counts``: the render's device
     counters (:class:`mi_splat.jit.Counters`), read once."""
-    by_name = {run.kind.name: (run, result) for run, result in zip(runs, placed)}
-    none = placement.PlacementResult(None, 0, 0, 0)
-
-    def count(name):
-        run = by_name.get(name)
-        return (len(run[0].kind.cache), run[0].cached) if run else (0, 0)
-    n_i, c_i = count('irradiance')
-    n_r, c_r = count('radiance')
-    results = [r for _, r in by_name.values()] or [none]
+    counted = {'records': 0, 'new_records': 0, 'radiance_records': 0, 'new_radiance_records': 0}
+    for run in runs:
+        total, new = run.kind.counts
+        counted[total], counted[new] = len(run.kind.cache), len(run.kind.cache) - run.cached
+    results = list(placed) or [placement.PlacementResult(None, 0, 0, 0)]
     uncovered = sum(r.uncovered for r in results)
     served = sum(counts.get(f'{run.kind.name}_served', 0) for run in runs)
     # per direct-light camera ray: itself and its light rays; the direct
@@ -427,13 +425,13 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     direct_total -= light_only * settings.bsdf_samples
     record_rays = sum(r.rays + counts.get(f'{run.kind.name}_hits', 0) * run.kind.hit_rays
                       for run, r in zip(runs, placed))
-    radiance = by_name.get('radiance')
-    work_r = radiance[0].work if radiance else {}
+    radiance = next((run for run in runs if run.kind.layer == 'glossy'), None)
+    work_r = radiance.work if radiance else {}
     clamped = {run.kind.name: {b: counts.get(f'{run.kind.name}_clamped_{b}', 0)
                                for b in ('min', 'max')} for run in runs}
     return RenderStats(
         estimator='splat', clamped=clamped,
-        records=n_i, new_records=n_i - c_i, radiance_records=n_r, new_radiance_records=n_r - c_r,
+        **counted,
         passes=max(r.passes for r in results), uncovered=uncovered, converged=uncovered == 0,
         covered=1.0 - uncovered / served if served else 1.0,
         rays=grid.count + direct_total + record_rays + traced_rays,
@@ -444,7 +442,7 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
         invalid_samples=counts.get('invalid_samples', 0),
         harmonics={
             'materials': ctx.materials.summary() if ctx.materials else [],
-            'order': radiance[0].kind.cache.order if radiance else 0,
+            'order': radiance.kind.cache.order if radiance else 0,
             'coefficients': hsh.count(ctx.materials.order) if glossy else 0,
             'candidate_pairs': work_r.get('candidates', 0),
             'flat_pairs': work_r.get('flat', 0), 'tilted_pairs': work_r.get('tilted', 0)},

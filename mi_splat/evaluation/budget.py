@@ -44,7 +44,7 @@ import numpy as np
 
 from ..settings import split_experimental
 from .metrics import relmse
-from .sweep import timed_render
+from .timing import timed_render
 
 PARTS = ('direct', 'records', 'edges', 'interpolation', 'reference')
 

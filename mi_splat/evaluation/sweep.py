@@ -21,10 +21,8 @@ from __future__ import annotations
 import csv
 import itertools
 import pathlib
-import time
 from dataclasses import dataclass, field
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 
@@ -32,6 +30,7 @@ from ..progress import progress
 from ..reference import load_scene, reference
 from . import denoise
 from .metrics import equal_error_time, flip, relmse
+from .timing import timed_render
 
 DENOISED = 'path+oidn'
 
@@ -79,17 +78,6 @@ class SweepResult:
                 row.update(oidn_seconds=t, speedup_oidn=t / r['seconds'])
             out.append(row)
         return out
-
-
-def timed_render(scene, integrator, spp: int, seed: int):
-    """``mi.render`` to a NumPy image, and its wall-clock seconds (the device
-    synchronised before and after: Dr.Jit launches kernels asynchronously)."""
-    dr.sync_thread()
-    t = time.perf_counter()
-    img = mi.render(scene, integrator=integrator, spp=spp, seed=seed)
-    dr.eval(img)
-    dr.sync_thread()
-    return np.array(img), time.perf_counter() - t
 
 
 def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
