@@ -46,6 +46,19 @@ def machine():
            f'Dr.Jit {dr.__version__}'
 
 
+def commit():
+    """The project's commit (with ``+`` where the work tree differs from it)."""
+    import subprocess
+    try:
+        head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT,
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
+                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
+    return head + ('+' if dirty else '')
+
+
 def add_render_arguments(p):
     """The settings shared by this benchmark and table1.py."""
     p.add_argument('--res', type=int, default=1000)
@@ -148,7 +161,7 @@ def main(argv=None):
         first = first_renders(scene_file, args.res, args.spp, params)
 
     result = {
-        'scene': args.scene, 'machine': machine(), 'res': args.res, 'accuracy': args.accuracy, 'spp': args.spp,
+        'scene': args.scene, 'machine': machine(), 'commit': commit(), 'res': args.res, 'accuracy': args.accuracy, 'spp': args.spp,
         'emitter_samples': integ.settings.emitter_samples, 'hemisphere_samples': stats['hemisphere_samples'],
         'first_render_s': cold, 'seconds': secs, 'stage_seconds': stage,
         'records': stats['records'], 'radiance_records': stats['radiance_records'],

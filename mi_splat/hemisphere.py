@@ -125,11 +125,19 @@ def chunked(points, settings, kind, compute):
     return kind.concat(parts), rays
 
 
+# TEA rounds of the jitter hash.  4 rounds over consecutive cell indices
+# leave a visible correlation: radiance records' relMSE on the glossy Cornell
+# box (256^2, 16 spp, 10 seeds) 9.45e-4 with 4, 9.15e-4 with 8 (NumPy's
+# generator: 9.18e-4; 16 rounds: 9.16e-4); irradiance records 1% lower on the
+# Cornell box and the sun-and-sky Sponza for under 2% more time
+JITTER_ROUNDS = 8
+
+
 def jitter(cell_index, seed):
     """Deterministic stratification jitter of one hemisphere sample (a hash of
     its index), so the reduction can re-derive the sample's direction."""
-    return mi.Point2f(mi.sample_tea_float32(cell_index, seed, 4),
-                      mi.sample_tea_float32(cell_index, seed ^ 0x9E3779B9, 4))
+    return mi.Point2f(mi.sample_tea_float32(cell_index, seed, JITTER_ROUNDS),
+                      mi.sample_tea_float32(cell_index, seed ^ 0x9E3779B9, JITTER_ROUNDS))
 
 
 def cell_direction(j, k, u, M, N):
@@ -204,6 +212,61 @@ class LaneSampler:
     def next_2d(self, active=True) -> mi.Point2f:
         a = self.next_1d(active)
         return mi.Point2f(a, self.next_1d(active))
+
+
+# |grad_t E| R_k <= GRADIENT_LIMIT E: a record's translational extrapolation
+# changes it by at most GRADIENT_LIMIT a within its reach.  Without a limit
+# the noisy gradients near contacts extrapolate records below zero (the
+# sun-and-sky Sponza's net relMSE 2.4x); 2 rather than 1 lowers the net relMSE
+# by 3-4% on both Sponzas and Sibenik over four seeds and keeps the Cornell
+# boxes' (docs/measurements.md, "The gradient limit").  Both kinds of record
+# (a radiance record's constant coefficient stands for the irradiance).
+GRADIENT_LIMIT = 2.0
+# The p-norm that stands in for the nearest of a record's grazing hits
+# (settings.grazing_bound): (sum r^-p)^(-1/p) over the rays below 45 degrees'
+# elevation, at most the nearest hit's distance, within n^(-1/p) of it for
+# n hits as near; the terms are capped so that float32 cannot overflow
+GRAZING_P = 8.0
+GRAZING_CAP = 1e30
+
+
+def grazing_term(r):
+    """A grazing hit's term of the soft minimum (0 for an escaped ray)."""
+    return dr.minimum(dr.power(dr.rcp(r), GRAZING_P), GRAZING_CAP)
+
+
+def soft_nearest(sum_rp):
+    """(sum r^-GRAZING_P)^(-1 / GRAZING_P): the soft minimum of the grazing
+    hits' distances (inf where there are none)."""
+    return dr.select(sum_rp > 0, dr.power(dr.maximum(sum_rp, 1e-30), -1.0 / GRAZING_P), dr.inf)
+
+
+def record_radius(inv_r_sum, count, grazing_sum, points, settings, accuracy, counters, live,
+                  tag, grazing=True):
+    """R_k of records of either kind from their rays: the harmonic mean
+    distance ``count / sum 1/r`` (Ward 1988), at most ``grazing_bound``
+    times the soft nearest of the hits below 45 degrees' elevation
+    (``grazing_sum``: the sum of their :func:`grazing_term`), so that an
+    open floor's record stops short of the contact lines it hardly sees,
+    then clamped to the screen-space bounds (the clamps counted in
+    ``counters`` as ``<tag>_clamped_min`` / ``_max`` where ``live``)."""
+    v = jit.values(mi.Float, count=float(count), grazing=settings.grazing_bound,
+                   accuracy=accuracy)
+    R = dr.select(inv_r_sum > 0, v.count / inv_r_sum, dr.inf)
+    if settings.grazing_bound > 0 and grazing:
+        R = dr.minimum(R, v.grazing * soft_nearest(grazing_sum))
+    if points.R is None and counters is not None:
+        lo, hi = radius_bounds(points, settings, v.accuracy)
+        counters.add(f'{tag}_clamped_min', 1, live & (R <= lo * 1.0001))
+        counters.add(f'{tag}_clamped_max', 1, live & (R >= hi * 0.9999))
+    return clamp_radius(R, points, settings, v.accuracy)
+
+
+def gradient_scale(norm, R, value, limit=GRADIENT_LIMIT):
+    """The factor that keeps a gradient of size ``norm`` within the limit
+    ``norm R <= limit value`` (1 where it is)."""
+    limit = jit.one(mi.Float, limit)
+    return dr.minimum(1.0, limit * dr.maximum(value, 0.0) / dr.maximum(norm * R, 1e-20))
 
 
 def radius_bounds(points, settings, accuracy):

@@ -27,8 +27,8 @@ import drjit as dr
 import mitsuba as mi
 
 from . import jit
-from .hemisphere import (RecordPoints, RecordSettings, cell_direction, chunked, clamp_radius,
-                         jitter, radius_bounds, trace)
+from .hemisphere import (RecordPoints, RecordSettings, cell_direction, chunked, gradient_scale,
+                         grazing_term, jitter, record_radius, soft_nearest, trace)
 from .lights import LightRouting
 from .records import SECTORS, RecordSet
 
@@ -82,21 +82,6 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
     return records, rays
 
 
-# |grad_t E| R_k <= GRADIENT_LIMIT E: a record's translational extrapolation
-# changes it by at most GRADIENT_LIMIT a within its reach.  Without a limit
-# the noisy gradients near contacts extrapolate records below zero (the
-# sun-and-sky Sponza's net relMSE 2.4x); 2 rather than 1 lowers the net relMSE
-# by 3-4% on both Sponzas and Sibenik over four seeds and keeps the Cornell
-# boxes' (docs/measurements.md, "The gradient limit").
-GRADIENT_LIMIT = 2.0
-# The p-norm that stands in for the nearest of a record's grazing hits
-# (settings.grazing_bound): (sum r^-p)^(-1/p) over the rays below 45 degrees'
-# elevation, at most the nearest hit's distance, within n^(-1/p) of it for
-# n hits as near; the terms are capped so that float32 cannot overflow
-GRAZING_P = 8.0
-GRAZING_CAP = 1e30
-
-
 def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator,
                    counters, tag):
     """The records of one chunk of ``points`` (unevaluated) and the shadow
@@ -105,9 +90,7 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     seed_u = jit.one(mi.UInt32, seed & 0xFFFFFFFF)
     L, r, per_hit = trace(scene, routing, points, settings, seed,
                           lambda lane, cell: jitter(lane, seed_u), path_integrator)
-    v = jit.values(mi.Float, pi_over_count=dr.pi / (M * N), count=float(M * N),
-                   grazing=settings.grazing_bound, sector=settings.sector_bound,
-                   accuracy=accuracy, limit=GRADIENT_LIMIT)
+    v = jit.values(mi.Float, pi_over_count=dr.pi / (M * N), sector=settings.sector_bound)
     # column k spans azimuths [2 pi k, 2 pi (k + 1)) / N: with N >= SECTORS it
     # lies in sector k SECTORS / N; with fewer columns each sector takes the
     # column its centre lies in
@@ -121,20 +104,8 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
 
     # --------------------------- Record fields ---------------------------
     E = mi.Color3f(sums['E']) * v.pi_over_count
-    inv_r_sum = sums['inv_r']
-    # R_k: the harmonic mean distance of the rays' hits (Ward 1988)
-    R = dr.select(inv_r_sum > 0, v.count / inv_r_sum, dr.inf)
-    if settings.grazing_bound > 0:
-        # R_k <= grazing_bound x the nearest surface the record sees at
-        # grazing angles: an open-floor record's sphere (a R_k) stops short
-        # of the contact lines around it, which its harmonic mean hardly sees
-        R = dr.minimum(R, v.grazing * _soft_nearest(sums['inv_rp_low']))
-    if points.R is None:
-        # how many radii the screen-space bounds clamp
-        lo, hi = radius_bounds(points, settings, v.accuracy)
-        counters.add(f'{tag}_clamped_min', 1, live & (R <= lo * 1.0001))
-        counters.add(f'{tag}_clamped_max', 1, live & (R >= hi * 0.9999))
-    R = clamp_radius(R, points, settings, v.accuracy)
+    R = record_radius(sums['inv_r'], M * N, sums['inv_rp_low'], points, settings, accuracy,
+                      counters, live, tag)
     counters.add(f'{tag}_hits', sums['hits'], live)
     grad_r = sums['grad_r']
     grad_t = sums['grad_t']
@@ -144,7 +115,7 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     rows = []
     for c in range(3):
         g = mi.Vector3f(grad_t[c][0], grad_t[c][1], grad_t[c][2])
-        scale = dr.minimum(1.0, v.limit * E[c] / dr.maximum(dr.norm(g) * R, 1e-20))
+        scale = gradient_scale(dr.norm(g), R, E[c])
         rows += [g.x * scale, g.y * scale, g.z * scale]
     grad_t = mi.Matrix3f(*rows)
 
@@ -164,19 +135,13 @@ def _ring_tan(j, M):
     return M * (F((j + 1.0) / M) - F(j / M))
 
 
-def _soft_nearest(sum_rp):
-    """(sum r^-GRAZING_P)^(-1 / GRAZING_P): the soft minimum of the grazing
-    hits' distances (inf where there are none)."""
-    return dr.select(sum_rp > 0, dr.power(dr.maximum(sum_rp, 1e-30), -1.0 / GRAZING_P), dr.inf)
-
-
 @dr.syntax
 def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_columns):
     """Per record (one lane each): the sums over its M x N cells of the
     irradiance, inverse distances, rotational and translational gradient
     terms, as a dict: ``E`` (Color3f), ``grad_r``, ``grad_t`` (Matrix3f,
     row-major per channel), ``inv_r`` (sum of 1/r), ``inv_rp_low`` (of
-    r^-GRAZING_P over the rings with sin^2 theta >= 1/2) and ``hits`` (rays
+    :func:`~mi_splat.hemisphere.grazing_term` over the rings with sin^2 theta >= 1/2) and ``hits`` (rays
     that hit a surface).
 
     The lane walks its columns k = 0..N-1 and, in each, the rings j =
@@ -255,8 +220,7 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
             cgr += _outer(L_j * (pi_s * _ring_tan(jf, Mf)), v_phi)
             cE += L_j
             c_inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
-            c_inv_rp_low += dr.select(j >= nv.low, dr.minimum(dr.power(dr.rcp(r_j), GRAZING_P),
-                                                              GRAZING_CAP), 0.0)
+            c_inv_rp_low += dr.select(j >= nv.low, grazing_term(r_j), 0.0)
             hits += dr.select(dr.isfinite(r_j), 1, 0)
             L_prev = L_j
             r_prev = r_j
@@ -273,13 +237,13 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
                 sector_sum += c_inv_rp_low
                 s_k = by_n.value.div(k * SECTORS)
                 last = (k + 1 == N) | (by_n.value.div((k + 1) * SECTORS) != s_k)
-                dr.scatter(near, sector_bound * _soft_nearest(sector_sum),
+                dr.scatter(near, sector_bound * soft_nearest(sector_sum),
                            rec * SECTORS + s_k, last)
                 sector_sum = dr.select(last, 0.0, sector_sum)
             else:
                 # sectors i whose centre lies in column k: (2 i + 1) N // (2 SECTORS) == k
                 while (sector < SECTORS) & (((2 * sector + 1) * N) // (2 * SECTORS) == k):
-                    dr.scatter(near, sector_bound * _soft_nearest(c_inv_rp_low),
+                    dr.scatter(near, sector_bound * soft_nearest(c_inv_rp_low),
                                rec * SECTORS + sector)
                     sector += 1
         k += 1

@@ -154,8 +154,10 @@ class RadianceKind(RecordKind):
         return gb.mat != NONE
 
     def compute(self, scene, points, seed, settings=None, counters=None):
+        settings = settings or self.settings
+        self.hit_rays = hit_rays(self.routing) + settings.extra_bounces
         records, rays = radiance_records.compute_radiance_records(
-            scene, points, settings or self.settings, self.materials.order, self.accuracy,
+            scene, points, settings, self.materials.order, self.accuracy,
             seed=seed, path_integrator=self.path, routing=self.routing,
             counters=counters, tag=self.name)
         if not self.gradients:

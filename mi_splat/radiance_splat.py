@@ -53,6 +53,8 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
     gb, grid = target.gb, target.grid
     x0, y0, x1, y1, nonempty = project_boxes(records, target.sensor, grid,
                                              weighting.dev.accuracy)
+    # (records computed only to keep arrays two wide are not splatted)
+    nonempty &= dr.arange(mi.UInt32, K) < jit.one(mi.UInt32, K - getattr(records, 'pad', 0))
     bw = dr.select(nonempty, x1 - x0 + 1, 0)
     area = mi.UInt32(bw * dr.select(nonempty, y1 - y0 + 1, 0)) * grid.dev.spp
     offsets = dr.prefix_sum(area)

@@ -7,7 +7,8 @@ import pytest
 
 from conftest import cornell, splat_integrator
 from mi_splat.hemisphere import RecordPoints, RecordSettings, Stratification
-from mi_splat.irradiance_records import GRADIENT_LIMIT, compute_records
+from mi_splat.hemisphere import GRADIENT_LIMIT
+from mi_splat.irradiance_records import compute_records
 from mi_splat.radiance_records import compute_radiance_records
 
 T = mi.ScalarTransform4f
