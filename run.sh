@@ -6,6 +6,7 @@
 #                           (ARGS go to `python -m mi_splat render`, e.g. --res 1000)
 #   ./run.sh test [ARGS]    run the test suite (ARGS go to pytest)
 #   ./run.sh bench [ARGS]   run benchmarks/cornell_box.py
+#   ./run.sh notebooks      run the notebooks and save them with their outputs
 #   ./run.sh bench-table1   the paper's Table 1 (Sibenik, Sponza) re-measured
 #   ./run.sh bench-glossy   the glossy Cornell box with the paper's radiance-caching settings
 #   ./run.sh bench-walkthrough  a progressive Sponza walkthrough (frames per second)
@@ -51,14 +52,15 @@ cmd=${1:-help}; shift || true
 case "$cmd" in
     setup) setup ;;
     demo)  setup; exec .venv/bin/python -m mi_splat render scenes/cornell_box.xml --spp 16 \
-                       --weighting smooth --compare -o out/cornell_box.exr "$@" ;;
+                       --experimental weighting=smooth --compare -o out/cornell_box.exr "$@" ;;
     test)  setup; exec .venv/bin/python -m pytest -q "$@" ;;
     bench) setup; exec .venv/bin/python benchmarks/cornell_box.py "$@" ;;
+    notebooks) setup; exec .venv/bin/python notebooks/regenerate.py "$@" ;;
     bench-table1) setup; exec .venv/bin/python benchmarks/table1.py "$@" ;;
     bench-glossy) setup; exec .venv/bin/python benchmarks/cornell_glossy.py "$@" ;;
     bench-walkthrough) setup; exec .venv/bin/python benchmarks/walkthrough.py "$@" ;;
     bench-sun-sky) setup; exec .venv/bin/python benchmarks/equal_error.py --scene sponza_sun_sky \
                        --res 512 --accuracy 0.1 --ref-spp 4096 \
                        --path-spp 16,32,64,128,256,512,1024 "$@" ;;
-    *)     sed -n '2,12p' "$0"; exit 2 ;;
+    *)     sed -n '2,13p' "$0"; exit 2 ;;
 esac

@@ -112,7 +112,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             grazing_bound=s.grazing_bound, sector_bound=s.sector_bound)
         self.cache = RecordCache()
         self.radiance_cache = RadianceCache()
-        self.context = None          # the bound scene's SceneContext (see bind)
+        self.context = None          # the bound scene's SceneContext (see bound)
         self.stats = {}
         self._scene_key, self._scene_shapes = None, []
 
@@ -192,10 +192,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         only where ``max_depth`` allows the cached bounce)."""
         if not self._indirect_enabled:
             return True         # (direct light only: the splat's own stages)
-        try:
-            return self.bind(scene).served
-        finally:
-            self.release()
+        with self.bound(scene) as ctx:
+            return ctx.served
 
     def _render_by_path(self, scene, sensor, seed, spp, log):
         """Every pixel through Mitsuba's ``path`` (same ``max_depth`` and
@@ -309,7 +307,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         stats = []
         timer = StageTimer(self.settings.stage_timing, log)
         with timer('tables'):
-            ctx = self.bind(scene)
+            ctx = self._bind(scene)
         try:
             output = develop.Output(sensor.film(), names, alpha)
             parts = prepare(sensor, seed, spp, self.settings.band_samples)
@@ -321,7 +319,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                                             sensor, sampler, grid, seed, timer, output, left))
                 timer = StageTimer(self.settings.stage_timing, log)
         finally:
-            self.release()
+            self._release()
         self.stats = _join_stats(stats)
         if 'records' in names:
             output.put_records(self._record_count_image(sensor))
@@ -377,8 +375,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                   radiance_cache: RadianceCache | None = None):
         """Render ``scene`` from now on with these records (placement adds
         only what they leave uncovered)."""
-        self.bind(scene)
-        self.release()
+        with self.bound(scene):
+            pass
         self.cache = cache
         self.radiance_cache = radiance_cache or RadianceCache()
 
@@ -389,28 +387,38 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         noise inside its records and the same interpolation, for the error
         budget.  Returns
         ``(RecordCache, RadianceCache)``."""
-        ctx = self.bind(scene)
         rich = dataclasses.replace(self.record_settings,
                                    strat=Stratification.of(hemisphere_samples))
         out = {'irradiance': RecordCache(), 'radiance': RadianceCache()}
-        try:
-            with dr.suspend_grad():
-                for kind in self._kinds(ctx):
-                    records = kind.cache.records
-                    if records is None:
-                        continue
-                    ones = dr.full(mi.Float, 1.0, len(records))
-                    points = RecordPoints(records.p, records.n, records.n, ones, records.R)
-                    key = (-1, int(seed), 0) + kind.seed_tag
-                    new, _ = kind.compute(scene, points, hash(key) & 0x7FFFFFFF, rich)
-                    if getattr(records, 'near', None) is not None:
-                        new.near = records.near      # (sector_bound's reaches, as the radii)
-                    out[kind.name].append(new, kind.accuracy)
-        finally:
-            self.release()
+        with self.bound(scene) as ctx, dr.suspend_grad():
+            for kind in self._kinds(ctx):
+                records = kind.cache.records
+                if records is None:
+                    continue
+                ones = dr.full(mi.Float, 1.0, len(records))
+                points = RecordPoints(records.p, records.n, records.n, ones, records.R)
+                key = (-1, int(seed), 0) + kind.seed_tag
+                new, _ = kind.compute(scene, points, hash(key) & 0x7FFFFFFF, rich)
+                if getattr(records, 'near', None) is not None:
+                    new.near = records.near      # (sector_bound's reaches, as the radii)
+                out[kind.name].append(new, kind.accuracy)
         return out['irradiance'], out['radiance']
 
-    def bind(self, scene) -> SceneContext:
+    @contextmanager
+    def bound(self, scene):
+        """``with integrator.bound(scene) as ctx:`` the
+        :class:`mi_splat.pipeline.SceneContext` of ``scene`` (its glossy
+        materials and light routing) while the block runs; the context lets
+        go of the scene when the block ends (see :meth:`_release`).  Binding
+        a scene other than the last one clears the record caches: records
+        belong to one scene."""
+        ctx = self._bind(scene)
+        try:
+            yield ctx
+        finally:
+            self._release()
+
+    def _bind(self, scene) -> SceneContext:
         """The :class:`mi_splat.pipeline.SceneContext` of ``scene``: its
         glossy materials and light routing, built when
         the scene changes.  Records are reused across renders of the same
@@ -421,8 +429,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         scenes take no weak references, and holding the scene itself would
         make a reference cycle through C++).  Edits of a scene through
         ``mi.traverse`` are not detected: call :meth:`clear_cache` after them.
-        The context holds the scene itself only until :meth:`release`, which
-        every render calls when it is done.
+        The context holds the scene itself only until :meth:`_release`
+        (:meth:`bound` calls it when its block ends).
         """
         shapes = list(scene.shapes())
         key = tuple(id(s) for s in shapes)
@@ -444,7 +452,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self._scene_key, self._scene_shapes = key, shapes
         return self.context
 
-    def release(self):
+    def _release(self):
         """Drop the bound context's reference to its scene.  A scene owns its
         integrator, so an integrator that kept its scene would make a
         reference cycle through C++ that Python's collector cannot see: the

@@ -104,7 +104,7 @@ class StageTimer:
 @dataclass
 class SceneContext:
     """What the stages need to know of a scene, built once per scene
-    (``RadianceCacheSplatIntegrator.bind``)."""
+    (``RadianceCacheSplatIntegrator.bound``)."""
     scene: mi.Scene
     routing: LightRouting       # where each emitter's light goes
     materials: object           # mi_splat.brdf.GlossyMaterials

@@ -113,6 +113,11 @@ def test_bsdf_matches_path(name):
         assert m['mode'] in ('cached', 'traced') and (m['mode'] == 'cached' or m['reason'])
 
 
+def _materials(integ, scene):
+    with integ.bound(scene) as ctx:
+        return ctx.materials
+
+
 def test_materials_name_what_is_traced_and_why():
     """Transmission, mask-ignoring BSDFs and delta lobes are traced, each
     with its reason; a rough conductor's diffuse part is zero."""
@@ -120,15 +125,17 @@ def test_materials_name_what_is_traced_and_why():
     from mi_splat.gbuffer import SampleGrid
     scene = sphere_scene({'type': 'principled', 'base_color': rgb(0.5)})
     integ = splat_integrator()
-    (m,) = integ.bind(scene).materials.summary()
+    with integ.bound(scene) as ctx:
+        (m,) = ctx.materials.summary()
     assert m['mode'] == 'traced' and 'ignores the lobe mask' in m['reason']
-    (m,) = integ.bind(sphere_scene({'type': 'dielectric'})).materials.summary()
+    with integ.bound(sphere_scene({'type': 'dielectric'})) as ctx:
+        (m,) = ctx.materials.summary()
     assert m['mode'] == 'traced' and 'transmission' in m['reason']
     metal = sphere_scene({'type': 'roughconductor', 'alpha': 0.2})
     sensor = metal.sensors()[0]
     grid = SampleGrid.centres(sensor.film())
     gb = gbuffer.build(metal, sensor, None, grid, centered=True,
-                       materials=integ.bind(metal).materials)
+                       materials=_materials(integ, metal))
     on_sphere = sphere_pixels(metal).ravel()
     assert np.abs(np.array(gb.rho).T[on_sphere]).max() == 0
 

@@ -153,7 +153,8 @@ def test_radiance_cache_save_load(sphere_render, tmp_path):
     integ.cache.save(tmp_path / 'irradiance.npz')
     integ.radiance_cache.save(tmp_path / 'radiance.npz')
     fresh = splat_integrator(**integ.parameters())
-    fresh.bind(scene)
+    with fresh.bound(scene):      # the records belong to this scene
+        pass
     fresh.cache = mi_splat.RecordCache.load(tmp_path / 'irradiance.npz')
     fresh.radiance_cache = mi_splat.RadianceCache.load(tmp_path / 'radiance.npz')
     again = fresh.render_layers(scene, spp=4, names=('glossy',))

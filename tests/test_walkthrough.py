@@ -101,7 +101,8 @@ def test_full_cache_frame_equals_fresh_render(filled, tmp_path):
     integ.cache.save(tmp_path / 'records.npz')
     fresh = splat_integrator(**integ.parameters())
     fresh.cache = mi_splat.RecordCache.load(tmp_path / 'records.npz')
-    fresh.bind(scene)      # the records belong to this scene
+    with fresh.bound(scene):      # the records belong to this scene
+        pass
     set_pose(scene.sensors()[0], path, path.times()[-1])
     layers = fresh.render_layers(scene, seed=walk.seed, spp=walk.spp, names=('rgb', 'indirect'))
     assert fresh.stats['new_records'] == 0
