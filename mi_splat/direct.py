@@ -133,7 +133,7 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     Exact delta lights and the sampled emitters are estimated for every
     lobe.  The cached emitters' light is left to the records, and, on the
     lobes no record serves (specular, transmission, glossy lobes too sharp
-    for the cache), to the traced lobes (:func:`traced_lobes`), whose rays
+    for the cache), to the traced lobes (:func:`mi_splat.traced.traced_lobes`), whose rays
     count the cached emission they find.
 
     Returns the light, the rays' film positions and where the light samples
@@ -241,34 +241,6 @@ def noisy_pixels(total, total_sq, n: int, bound: float) -> mi.Bool:
     mean = total / v.n
     var = dr.maximum(total_sq - total * mean, 0.0) / v.n1
     return var > v.bound_n * (dr.square(mean) + v.eps)
-
-
-@dr.syntax
-def traced_lobes(scene: mi.Scene, sampler: mi.Sampler, o: mi.Point3f, d: mi.Vector3f,
-                 active: mi.Bool, samples: int, incident, lobes=NOT_DIFFUSE) -> mi.Spectrum:
-    """Indirect light that the BSDF's ``lobes`` (by default every lobe but
-    the diffuse reflection records serve: specular and glossy reflection,
-    transmission, null) send along the camera rays, where ``active``:
-    ``samples`` BSDF samples of those lobes only, each ray's incident
-    radiance given by ``incident(sampler, ray, active)`` (which excludes
-    the emission that direct light has at its hit, includes the cached
-    emitters' (:meth:`mi_splat.lights.LightRouting.cached_emission`), and
-    follows the path further where ``max_depth`` allows)."""
-    ray = mi.Ray3f(o, d)
-    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
-    active = mi.Bool(active) & si.is_valid()
-    bsdf = si.bsdf()
-    ctx = mi.BSDFContext(mi.TransportMode.Radiance, lobes)
-    result = mi.Spectrum(0.0)
-    i = mi.UInt32(0)
-    while i < samples:
-        bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active),
-                                 active)
-        follow = active & (bs.pdf > 0) & dr.any(weight != 0)
-        L = incident(sampler, si.spawn_ray(si.to_world(bs.wo)), follow)
-        result += dr.select(follow, weight * L, 0.0) / samples
-        i += 1
-    return result
 
 
 # ----------------------------------------------------------------------------

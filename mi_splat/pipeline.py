@@ -26,14 +26,12 @@ from typing import TypedDict
 import drjit as dr
 import mitsuba as mi
 
-from . import direct, gbuffer, hsh, jit, placement, settings as params
-from .gbuffer import GBuffer, SampleGrid
-from .gather import lookup
+from . import direct, gbuffer, hsh, jit, placement, settings as params, traced
+from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
 from .splat import TILE, SplatBuffer, SplatTarget
 from .strata import PixelStrata
-from .transport import chain_radiance
 
 
 class RenderStats(TypedDict):
@@ -239,7 +237,7 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     with timer('direct'):
         Ld = _direct(ctx, settings, sensor, grid, seed, counters)
     with timer('traced'):
-        Lt, traced_rays = _traced(ctx, settings, kinds, sampler, gb, grid, glossy)
+        Lt, traced_rays = traced.traced_light(ctx, settings, kinds, sampler, gb, glossy)
     with timer('compose'):
         # combine, and develop into the output's rows (one kernel with a box filter)
         layers = _compose(gb, cached, Ld, Lt, output.names)
@@ -323,34 +321,6 @@ def _direct(ctx, settings, sensor, grid, seed, counters) -> direct.ImageDirect:
                                _direct_rays_per_sample(settings, grid, routing),
                                settings.emitter_samples, settings.bsdf_samples,
                                settings.hide_emitters, settings.direct_refine, seed, counters)
-
-
-def _traced(ctx, settings, kinds, sampler, gb: GBuffer, grid, glossy: bool):
-    """Glossy and specular reflection of indirect light at samples whose
-    lobe is too sharp for the cache (``gb.traced``), by BSDF sampling."""
-    if not (glossy and ctx.materials.traced):
-        return mi.Color3f(0.0), 0
-    count = int(dr.count(gb.traced)[0])
-    if count == 0:
-        return mi.Color3f(0.0), 0
-
-    cache_lookup = None
-    gathered = [k for k in kinds if k.gathered]
-    if settings.chain_gather and gathered and ctx.record_settings.extra_bounces:
-        cache_lookup = lookup(gathered[0].cache.records, gathered[0].weighting)
-
-    def incident(s, ray, active):
-        return chain_radiance(ctx.scene, ctx.routing, s, ray,
-                              ctx.record_settings.extra_bounces, ctx.path, cache_lookup, active)
-    # every lobe but the diffuse reflection records serve; every lobe of a
-    # BSDF traced whole
-    Lt = direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.traced & ~gb.whole,
-                             settings.trace_samples, incident)
-    if dr.any(gb.whole):
-        Lt += direct.traced_lobes(ctx.scene, sampler, gb.o, gb.d, gb.whole,
-                                  settings.trace_samples, incident, mi.BSDFFlags.All)
-    dr.eval(Lt)
-    return mi.Color3f(Lt), count * settings.trace_samples * 2
 
 
 def _cached_light(gb, grid, runs, names=None, holes=True) -> dict:

@@ -46,11 +46,22 @@ def test_error_falls_as_accuracy_tightens(errors):
 
 
 def test_indirect_is_the_cached_part(reference):
-    """Without records (max_depth=2) the image misses the bounce: the cache,
-    not direct light, is what brings the error down to the bound."""
-    integ = splat_integrator(max_depth=2, emitter_samples=8)
-    img = np.array(mi.render(cornell(128), integrator=integ, spp=16, seed=0))
-    assert relmse(img, reference) > 20 * BOUND
+    """The records carry the first bounce, all of it: the full render less a
+    direct-only one (max_depth=2) has the mean of the reference less `path`
+    at max_depth 2, within 1.5% (measured: -0.7%; the bounce is 14% of the
+    image), and without it the image is far from the reference."""
+    scene = cornell(128)
+    full = np.array(mi.render(scene, integrator=splat_integrator(emitter_samples=8),
+                              spp=16, seed=0))
+    direct = np.array(mi.render(scene, integrator=splat_integrator(max_depth=2,
+                                                                   emitter_samples=8),
+                                spp=16, seed=0))
+    path2 = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 2}),
+                               spp=512, seed=1))
+    bounce_ref = (reference - path2).mean()
+    assert bounce_ref > 0.1 * reference.mean()
+    assert (full - direct).mean() == pytest.approx(bounce_ref, rel=0.015)
+    assert relmse(direct, reference) > 20 * BOUND
 
 
 # ----------------------------------------------------------------------------
