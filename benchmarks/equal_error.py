@@ -120,6 +120,8 @@ def main(argv=None):
         params['emitter_samples'] = args.emitter_samples
     if args.hemisphere_samples is not None:
         params['hemisphere_samples'] = args.hemisphere_samples
+    from mi_splat.settings import split_experimental
+    params = split_experimental(params)
     integ = mi.load_dict(params)
     _, cold = timed_render(scene, integ, args.spp, seed=0)
     runs = []
