@@ -181,7 +181,8 @@ def _specular_scene():
 def test_scene_the_cache_cannot_serve_renders_by_path():
     """Where no surface gets records, every pixel goes through Mitsuba's
     `path` (its cheapest correct estimator): the image is `path`'s own at
-    the same seed and spp, bit for bit, and ``stats`` says so; asking for
+    the same seed and spp (to the rounding of the film's atomic sums), and
+    ``stats`` says so; asking for
     layers runs the splat's stages, whose image agrees with it in the mean.
     A diffuse floor added to the same scene brings the splat back."""
     scene = _specular_scene()
@@ -191,7 +192,7 @@ def test_scene_the_cache_cannot_serve_renders_by_path():
     ref = np.array(mi.render(scene, integrator=path, spp=8, seed=3))
     assert integ.stats['estimator'] == 'path' and integ.stats['records'] == 0
     assert {r['route'] for r in integ.stats['lights']} == {'path'}
-    assert np.array_equal(img, ref)
+    np.testing.assert_allclose(img, ref, rtol=1e-5, atol=1e-6)
     layered = splat_integrator(max_depth=5, aovs='direct')
     out = np.array(mi.render(scene, integrator=layered, spp=32, seed=1))[..., :3]
     assert layered.stats['estimator'] == 'splat'
