@@ -311,7 +311,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         try:
             output = develop.Output(sensor.film(), names, alpha)
             parts = prepare(sensor, seed, spp, self.settings.band_samples)
-            settings, record_settings = self._for_film(sensor.film())
+            settings, record_settings = self._for_film(sensor.film(), parts[0][1].spp, ctx)
             for sampler, grid in progress(parts, 'bands', enabled=len(parts) > 1):
                 left = None if budget is None else max(0, budget - sum(
                     st['new_records'] + st['new_radiance_records'] for st in stats))
@@ -330,15 +330,18 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         return Weighting(s.accuracy, s.weighting == 'smooth',
                          s.normal_weight if s.gradients else 1.0)
 
-    def _for_film(self, film) -> tuple:
-        """The settings and record settings for rendering onto ``film``:
-        ``min_radius='auto'`` resolved to pixels for its size (at most
-        ``max_radius``)."""
+    def _for_film(self, film, spp: int, ctx: SceneContext) -> tuple:
+        """The settings and record settings of one render onto ``film`` at
+        ``spp``, every film-dependent value resolved once: ``min_radius``
+        in pixels for the film's size (at most ``max_radius``) and
+        ``direct_supersampling`` for its size, the spp and whether an
+        emitter is sampled."""
         s = self.settings
-        if s.min_radius != 'auto':
-            return s, self.record_settings
-        pixels = min(params.min_radius_pixels('auto', film.size()), s.max_radius)
-        return (dataclasses.replace(s, min_radius=pixels),
+        sampled = self.max_depth != 1 and bool(ctx.routing.sampled)
+        D = params.direct_rays_per_sample(s.direct_supersampling, spp, sampled,
+                                          tuple(int(v) for v in film.crop_size()))
+        pixels = min(params.min_radius_pixels(s.min_radius, film.size()), s.max_radius)
+        return (dataclasses.replace(s, min_radius=pixels, direct_supersampling=D),
                 dataclasses.replace(self.record_settings, min_radius=pixels))
 
     def _kinds(self, ctx: SceneContext, record_settings: RecordSettings | None = None) -> list:

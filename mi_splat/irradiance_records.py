@@ -23,6 +23,8 @@ box computation joins (:func:`mi_splat.splat.splat`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import mitsuba as mi
 
@@ -103,12 +105,12 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     sums = _record_sums(points, L, r, M, N, seed_u, near, v.sector, N >= SECTORS)
 
     # --------------------------- Record fields ---------------------------
-    E = mi.Color3f(sums['E']) * v.pi_over_count
-    R = record_radius(sums['inv_r'], M * N, sums['inv_rp_low'], points, settings, accuracy,
+    E = mi.Color3f(sums.E) * v.pi_over_count
+    R = record_radius(sums.inv_r, M * N, sums.grazing, points, settings, accuracy,
                       counters, live, tag)
-    counters.add(f'{tag}_hits', sums['hits'], live)
-    grad_r = sums['grad_r']
-    grad_t = sums['grad_t']
+    counters.add(f'{tag}_hits', sums.hits, live)
+    grad_r = sums.grad_r
+    grad_t = sums.grad_t
     # Limit the translational gradient: |grad_t,c| R <= GRADIENT_LIMIT E_c,
     # so that Eq. (8) changes a record by at most a fraction
     # GRADIENT_LIMIT a of its value within its reach a R_k (Eq. 3)
@@ -135,14 +137,23 @@ def _ring_tan(j, M):
     return M * (F((j + 1.0) / M) - F(j / M))
 
 
+@dataclass
+class RecordSums:
+    """What one record's walk over its M x N cells sums (one lane each)."""
+    E: mi.Color3f           # the cells' radiance (times pi / (M N): the irradiance)
+    grad_r: mi.Matrix3f     # rotational gradient terms, a row per channel
+    grad_t: mi.Matrix3f     # translational gradient terms (Ward and Heckbert 1992)
+    inv_r: mi.Float         # sum of 1 / r (escaped rays: 0): the harmonic mean's
+    grazing: mi.Float       # sum of grazing_term(r) over the rings below 45 degrees
+    hits: mi.UInt32         # rays that hit a surface
+
+
 @dr.syntax
 def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_columns):
     """Per record (one lane each): the sums over its M x N cells of the
     irradiance, inverse distances, rotational and translational gradient
-    terms, as a dict: ``E`` (Color3f), ``grad_r``, ``grad_t`` (Matrix3f,
-    row-major per channel), ``inv_r`` (sum of 1/r), ``inv_rp_low`` (of
-    :func:`~mi_splat.hemisphere.grazing_term` over the rings with sin^2 theta >= 1/2) and ``hits`` (rays
-    that hit a surface).
+    terms (:class:`RecordSums`; the grazing sum over the rings with
+    sin^2 theta >= 1/2).
 
     The lane walks its columns k = 0..N-1 and, in each, the rings j =
     0..M-1, so cell (j-1, k) is the previous iteration's value and only cell
@@ -248,5 +259,4 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
                     sector += 1
         k += 1
 
-    return {'E': E, 'grad_r': gr, 'grad_t': gt, 'inv_r': inv_r, 'inv_rp_low': inv_rp_low,
-            'hits': hits}
+    return RecordSums(E=E, grad_r=gr, grad_t=gt, inv_r=inv_r, grazing=inv_rp_low, hits=hits)

@@ -26,7 +26,7 @@ from typing import TypedDict
 import drjit as dr
 import mitsuba as mi
 
-from . import direct, gbuffer, hsh, jit, placement, settings as params, traced
+from . import direct, gbuffer, hsh, jit, placement, traced
 from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
@@ -307,18 +307,12 @@ def _place(settings, gb, grid, runs, timer, budget=None, points=None):
     return placed
 
 
-def _direct_rays_per_sample(settings, grid, routing) -> int:
-    """``direct_supersampling`` at this render's spp and lights."""
-    return params.direct_rays_per_sample(settings.direct_supersampling, grid.spp,
-                                         bool(routing.sampled), grid.crop_size)
-
-
 def _direct(ctx, settings, sensor, grid, seed, counters) -> direct.ImageDirect:
     """Visible emission and direct light (times the sensor's weight), each
     emitter by its route (:func:`mi_splat.direct.direct_stage`)."""
     routing = ctx.routing if settings.max_depth != 1 else LightRouting.none()
     return direct.direct_stage(ctx.scene, sensor, grid, routing,
-                               _direct_rays_per_sample(settings, grid, routing),
+                               settings.direct_supersampling,
                                settings.emitter_samples, settings.bsdf_samples,
                                settings.hide_emitters, settings.direct_refine, seed, counters)
 
@@ -388,8 +382,7 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     # rays of a sample, and those a refined pixel's samples add
     per_ray = direct.direct_rays(ctx.routing, 1, settings.emitter_samples,
                                  settings.bsdf_samples) if settings.max_depth != 1 else 1
-    D = _direct_rays_per_sample(settings, grid, ctx.routing if settings.max_depth != 1
-                                else LightRouting.none())
+    D = settings.direct_supersampling
     direct_total = per_ray * (D * grid.count + refined * grid.spp * D * (direct.REFINE_FACTOR - 1))
     light_only = counts.get('direct_light_only', 0)
     direct_total -= light_only * settings.bsdf_samples

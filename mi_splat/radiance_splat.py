@@ -20,9 +20,10 @@ is a z-rotation).  The rotation is split as in :func:`mi_splat.hsh.rotate`:
   tilt matrix (:class:`mi_splat.hsh.TiltTable`, interpolated in beta, block
   diagonal), and ``w_o`` in the tilted frame.
 
-The (record, sample) pairs are enumerated over each record's projected box
-(as :mod:`mi_splat.splat` does), tested, compressed, and evaluated one lane
-per pair; ``w L_o`` (never negative) and ``w`` are scatter-added into a
+The (record, sample) pairs are those of the irradiance splat (each record's
+box of tiles, a tile culled where the record's sphere misses its visible
+points: :func:`mi_splat.splat.pair_tile`), tested, compressed, and
+evaluated one lane per pair; ``w L_o`` (never negative) and ``w`` are scatter-added into a
 :class:`mi_splat.splat.SplatBuffer`.
 """
 
@@ -33,8 +34,8 @@ import mitsuba as mi
 
 from . import brdf, hsh, jit
 from .records import RadianceRecordSet
-from .splat import (SplatBuffer, SplatTarget, Weighting, contributes, find_owner,
-                    project_boxes, record_weight)
+from .splat import (TILE, SplatBuffer, SplatTarget, Weighting, contributes, pair_tile, prepare,
+                    record_weight, sphere_meets_tile)
 
 FLAT_EPS = 1e-6            # 1 - n . n_k below which a pair is not tilted
 MAX_CANDIDATES = 1 << 24   # (record, sample) candidates per launch
@@ -51,21 +52,20 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
         return work
     K = len(records)
     gb, grid = target.gb, target.grid
-    x0, y0, x1, y1, nonempty = project_boxes(records, target.sensor, grid,
-                                             weighting.dev.accuracy)
-    # (records computed only to keep arrays two wide are not splatted)
-    nonempty &= dr.arange(mi.UInt32, K) < jit.one(mi.UInt32, K - getattr(records, 'pad', 0))
-    bw = dr.select(nonempty, x1 - x0 + 1, 0)
-    area = mi.UInt32(bw * dr.select(nonempty, y1 - y0 + 1, 0)) * grid.dev.spp
-    offsets = dr.prefix_sum(area)
-    dr.eval(x0, y0, bw, area, offsets)
+    # the irradiance splat's boxes of tiles (records made only to keep
+    # arrays two wide get none), and its pairs: each (record, tile) pair's
+    # TILE x TILE pixels, every sample of each
+    boxes = prepare(records, target, weighting)
     last = jit.one(mi.UInt32, K - 1)
-    total = jit.read_int(dr.gather(mi.UInt32, offsets, last) + dr.gather(mi.UInt32, area, last))
+    pairs = jit.read_int(dr.gather(mi.UInt32, boxes.offsets, last)
+                         + dr.gather(mi.UInt32, boxes.count, last))
+    per_pair = TILE * TILE * grid.spp
+    total = pairs * per_pair
     work['candidates'] = total
     for start in range(0, total, MAX_CANDIDATES):
         n = min(MAX_CANDIDATES, total - start)
-        rec, sample, w, tilted = _pairs(records, gb, grid, weighting.dev.accuracy, offsets,
-                                        (x0, y0, bw), start, n)
+        rec, sample, w, tilted = _pairs(boxes, target, weighting.dev.accuracy, per_pair,
+                                        start, n)
         dr.eval(rec, sample, w, tilted)
         flat = jit.compress(~tilted)
         tilt = jit.compress(tilted)
@@ -85,28 +85,33 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
     return work
 
 
-def _pairs(records, gb, grid, accuracy, offsets, box, start, n):
-    """Candidate pairs ``start .. start + n``: the owner record (binary search
-    over the box offsets), the sample, and the Eq. (2)/(3) test; returns the
-    passing pairs' record, sample, weight and whether they are tilted."""
+def _pairs(boxes, target, accuracy, per_pair: int, start, n):
+    """Candidate pairs ``start .. start + n`` of ``boxes``' (record, tile)
+    pairs (:func:`mi_splat.splat.pair_tile`), ``per_pair`` samples each: the
+    record, the sample, and the tests (the tile culled where the record's
+    sphere misses its visible points, the pixel in the record's box, a
+    glossy sample, Eq. 3); returns the passing pairs' record, sample,
+    weight and whether they are tilted."""
+    records, gb, grid = boxes.records, target.gb, target.grid
     K = len(records)
-    spp = grid.dev.spp
-    x0, y0, bw = box
     q = dr.arange(mi.UInt32, n) + jit.one(mi.UInt32, start)
-    rec = find_owner(offsets, K, q)
-    local = q - dr.gather(mi.UInt32, offsets, rec)
-    pixel, s_in = grid.dev.by_spp.divmod(local)
-    width = mi.UInt32(dr.maximum(dr.gather(mi.Int32, bw, rec), 1))   # (>= 1 in padding lanes)
-    row = pixel // width
-    px = mi.UInt32(dr.gather(mi.Int32, x0, rec)) + (pixel - row * width)
-    py = mi.UInt32(dr.gather(mi.Int32, y0, rec)) + row
-    sample = (py * grid.dev.width + px) * spp + s_in
-    active = dr.gather(mi.UInt32, gb.mat, sample) != brdf.NONE
+    pair, within = jit.Divisor(per_pair).divmod(q)
+    rec, tile_x, tile_y = pair_tile(boxes.offsets, boxes.ntx, boxes.tx0, boxes.ty0, K, pair)
+    pixel, s_in = grid.dev.by_spp.divmod(within)
+    px = tile_x * TILE + mi.Int32(pixel & (TILE - 1))
+    py = tile_y * TILE + mi.Int32(pixel // TILE)
+    x0, y0, x1, y1 = [dr.gather(mi.Int32, b, rec) for b in
+                      (boxes.x0, boxes.y0, boxes.x1, boxes.y1)]
+    pk = dr.gather(mi.Point3f, records.p, rec)
+    Rk = dr.gather(mi.Float, records.R, rec)
+    ntx_img = (grid.dev.width + TILE - 1) // TILE
+    active = sphere_meets_tile(pk, accuracy * Rk, tile_x, tile_y, target.tiles, ntx_img, True)
+    active &= (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+    sample = mi.UInt32(py * mi.Int32(grid.dev.width) + px) * grid.dev.spp + s_in
+    active &= dr.gather(mi.UInt32, gb.mat, sample, active) != brdf.NONE
     p = dr.gather(mi.Point3f, gb.p, sample, active)
     nrm = dr.gather(mi.Vector3f, gb.n, sample, active)
-    pk = dr.gather(mi.Point3f, records.p, rec, active)
     nk = dr.gather(mi.Vector3f, records.n, rec, active)
-    Rk = dr.gather(mi.Float, records.R, rec, active)
     w = record_weight(p, nrm, pk, nk, Rk)                          # Eq. (2)
     active &= contributes(w, p, nrm, pk, nk, Rk, accuracy)         # Eq. (3)
     tilted = dr.dot(nrm, nk) < 1.0 - FLAT_EPS

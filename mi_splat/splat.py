@@ -452,7 +452,7 @@ def _reversed(v, bits: int):
     return v >> (32 - bits)
 
 
-def _sphere_meets_tile(pk, r, tile_x, tile_y, bounds, ntx, active):
+def sphere_meets_tile(pk, r, tile_x, tile_y, bounds, ntx, active):
     """Whether a record's sphere of influence (centre ``pk``, radius ``r``)
     reaches the bounding box of tile (tile_x, tile_y)."""
     lo, hi = bounds
@@ -478,6 +478,19 @@ def find_owner(offsets, count, q):
         lo = dr.select(ok, mid, lo)
         hi = dr.select(ok, hi, mid)
     return lo
+
+
+def pair_tile(offsets, ntx_r, tx0, ty0, K, q):
+    """The (record, tile) pair ``q`` of boxes' ``offsets`` (each record's
+    box of ``ntx_r`` x ... tiles from (``tx0``, ``ty0``)): its record ``k``
+    and tile.  The one enumeration of record-sample pairs of both splats."""
+    k = find_owner(offsets, K, q)
+    t = q - dr.gather(mi.UInt32, offsets, k)
+    n_x = mi.UInt32(dr.maximum(dr.gather(mi.Int32, ntx_r, k), 1))
+    t_y = t // n_x
+    tile_x = dr.gather(mi.Int32, tx0, k) + mi.Int32(t - t_y * n_x)
+    tile_y = dr.gather(mi.Int32, ty0, k) + mi.Int32(t_y)
+    return k, tile_x, tile_y
 
 
 @dr.syntax
@@ -506,18 +519,13 @@ def _splat_lanes(boxes, target, weighting, buffer, K_host, bits):
     total = dr.gather(mi.UInt32, offsets, last) + dr.gather(mi.UInt32, counts, last)
     q = _reversed(lane >> 4, bits)
     while q < total:
-        k = find_owner(offsets, v.K, q)
-        t = q - dr.gather(mi.UInt32, offsets, k)
-        n_x = mi.UInt32(dr.maximum(dr.gather(mi.Int32, ntx_r, k), 1))
-        t_y = t // n_x
-        tile_x = dr.gather(mi.Int32, tx0, k) + mi.Int32(t - t_y * n_x)
-        tile_y = dr.gather(mi.Int32, ty0, k) + mi.Int32(t_y)
+        k, tile_x, tile_y = pair_tile(offsets, ntx_r, tx0, ty0, v.K, q)
         pk = dr.gather(mi.Point3f, records.p, k)
         Rk = dr.gather(mi.Float, records.R, k)
         # Tile culling: the pair counts if the sphere reaches the bounding
         # box of the tile's visible points (depth complexity: most of a
         # record's box shows surfaces far in front of or behind its sphere)
-        meets = _sphere_meets_tile(pk, accuracy * Rk, tile_x, tile_y, bounds, ntx_img, True)
+        meets = sphere_meets_tile(pk, accuracy * Rk, tile_x, tile_y, bounds, ntx_img, True)
         px = tile_x * TILE + col
         x0, y0, x1, y1 = [dr.gather(mi.Int32, b, k) for b in (bx0, by0, bx1, by1)]
         column = meets & (px >= x0) & (px <= x1)

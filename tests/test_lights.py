@@ -239,16 +239,14 @@ def test_delta_lights_are_exact():
     sampled = [np.array(mi.render(scene, integrator=splat_integrator(
         max_depth=2, direct_light='sample'), spp=16, seed=s)) for s in (1, 2)]
     assert np.abs(sampled[0] - sampled[1])[lit].mean() > 5 * np.abs(a - b)[lit].mean()
-    integ = splat_integrator(max_depth=2)
+    integ = splat_integrator(max_depth=2, direct_supersampling=4, direct_refine=0)
     mi.render(scene, integrator=integ, spp=1)
     assert set(routes(integ).values()) == {'exact'}
-    # per sample: the G-buffer's camera ray, and per direct-light camera ray
-    # one shadow ray per light, no BSDF sample
-    # (and as many per ray again, three times, in the pixels refined)
+    # the scene's three lights, each one shadow ray per direct-light camera
+    # ray and no BSDF sample: per image sample its G-buffer ray and 4 x (a
+    # camera ray and 3 shadow rays)
     st = integ.stats
-    D = st['direct_supersampling']
-    assert D == 4                       # ('auto' at 1 spp, every light exact)
-    assert st['rays'] == st['samples'] * (1 + D * (1 + 3)) + st['direct_refined'] * D * 3 * (1 + 3)
+    assert st['rays'] == 24 * 24 * (1 + 4 * (1 + 3))
 
 
 def test_many_delta_lights_are_sampled():
@@ -260,6 +258,12 @@ def test_many_delta_lights_are_sampled():
     assert set(routes(integ).values()) == {'sampled'}
     ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=4096))
     assert abs(img.mean() - ref.mean()) < 0.02 * ref.mean()
+    # every lamp's pool of light where it should be: the image's 4 x 4 blocks
+    # (each 6 x 6 pixels) within 6% of the reference's
+    blocks = lambda a: a.reshape(4, 6, 4, 6, 3).mean(axis=(1, 3))   # noqa: E731
+    b, r = blocks(img), blocks(ref)
+    lit = r > 0.05 * r.max()
+    assert np.all(np.abs(b - r)[lit] <= 0.06 * r[lit]), (b / np.maximum(r, 1e-9))
 
 
 # ----------------------------------------------------------------------------

@@ -109,8 +109,23 @@ def test_bsdf_matches_path(name):
                              spp=1024, seed=2))
     assert np.all(np.isfinite(img)) and img.min() >= 0
     assert img[mask].mean() == pytest.approx(ref[mask].mean(), rel=0.03), name
+    # and pixel by pixel on the sphere, blurred over 4 x 4 (what a cache can
+    # get wrong without the mean showing: a lobe put in the wrong place):
+    # within 2x the error of `path` at the same spp
+    same = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 6}),
+                              spp=32, seed=3))
+    assert _blurred_error(img, ref, mask) <= 2 * _blurred_error(same, ref, mask) + 1e-4, name
     for m in integ.stats['harmonics']['materials']:
         assert m['mode'] in ('cached', 'traced') and (m['mode'] == 'cached' or m['reason'])
+
+
+def _blurred_error(img, ref, mask, k=4):
+    """relMSE of the k x k block means over the blocks mostly on ``mask``."""
+    h, w = mask.shape
+    blocks = lambda a: a[:h // k * k, :w // k * k].reshape(h // k, k, w // k, k, -1).mean((1, 3))  # noqa: E731
+    on = blocks(mask[..., None].astype(float))[..., 0] > 0.75
+    b, r = blocks(img), blocks(ref)
+    return float(np.mean(((b - r) ** 2 / (r ** 2 + 1e-2))[on]))
 
 
 def _materials(integ, scene):

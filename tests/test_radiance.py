@@ -187,6 +187,12 @@ def test_near_mirror_is_traced():
     path = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 3}),
                               spp=256))
     assert layers['rgb'].mean() == pytest.approx(path.mean(), rel=0.02)
+    # and pixel by pixel: no more error than `path` at the same 16 spp
+    # (a lobe blurred by the cache would be off where the reflection varies)
+    same = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 3}),
+                              spp=16, seed=5))
+    err = lambda img: np.mean((img - path) ** 2 / (path ** 2 + 1e-2))   # noqa: E731
+    assert err(layers['rgb']) <= 1.5 * err(same), (err(layers['rgb']), err(same))
 
 
 @pytest.mark.parametrize('params, match', [
