@@ -142,12 +142,25 @@ def honours_lobe_mask(bsdf) -> bool:
                 and np.allclose(values[1], full, rtol=1e-4))
 
 
+# BSDFs that perturb the shading normal at a texture's scale: the irradiance
+# a record holds is for its own normal, and between records the normal
+# changes faster than Eq. (2)'s normal term and the rotational gradient
+# follow (a bump-mapped sphere under a sky: 4 x 4 blurred error 8.8x `path`'s
+# at the same spp, a normal-mapped one 5.9x, with the mean right), so they are
+# traced whole
+NORMAL_PERTURBING = ('BumpMap', 'NormalMap')
+
+
 def classify(bsdf, hsh_order, max_order: int) -> Material:
     """Decide how the non-diffuse lobes of ``bsdf`` are handled (see the
     module docstring): cached in radiance records, or traced."""
     flags = bsdf.flags()
     name = bsdf.id() or type(bsdf).__name__
     mid = bsdf_id(bsdf)
+    if bsdf.class_name() in NORMAL_PERTURBING:
+        return Material(name, mid, 'traced', whole=True,
+                        reason=f'{bsdf.class_name()} perturbs the shading normal faster than '
+                               'records can follow: traced whole')
     if not honours_lobe_mask(bsdf):
         return Material(name, mid, 'traced', whole=True,
                         reason=f'{bsdf.class_name()} ignores the lobe mask of its context: '
@@ -237,7 +250,8 @@ class GlossyMaterials:
             if bsdf is None:
                 continue
             flags = bsdf.flags()
-            if not flags & OTHER_LOBES and honours_lobe_mask(bsdf):
+            if not flags & OTHER_LOBES and honours_lobe_mask(bsdf) and \
+                    bsdf.class_name() not in NORMAL_PERTURBING:
                 continue    # diffuse reflection only: irradiance records serve it all
             key = bsdf_id(bsdf)
             if key in seen:
