@@ -10,21 +10,22 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-import os
 from contextlib import contextmanager
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import develop, gbuffer, jit, settings as params, splat
+from . import develop, gbuffer, jit, sensors, settings as params, splat
 from .brdf import GlossyMaterials
+from .develop import to_film
 from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings, Stratification
 from .kinds import IrradianceKind, RadianceKind
 from .lights import LightRouting
 from .progress import progress
-from .pipeline import SceneContext, StageTimer, prepare, render_samples, served_anywhere
+from .pipeline import (SceneContext, StageTimer, join_stats, prepare, render_samples,
+                       served_anywhere)
 from .records import RadianceCache, RecordCache
 from .splat import SplatBuffer, SplatTarget, Weighting
 
@@ -142,19 +143,19 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                develop: bool = True, evaluate: bool = True) -> mi.TensorXf:
         if not develop:
             raise RuntimeError('radiance_cache_splat: develop=False is not supported')
-        sensor = _sensor(scene, sensor)
+        sensor = sensors.resolve(scene, sensor)
         film = sensor.film()
         with dr.suspend_grad(), self._jit_log() as log:
             alpha = mi.has_flag(film.flags(), mi.FilmFlags.Alpha)
             names = ('rgb',) + self.settings.aov_layers
-            _check_memory(sensor, spp, self.settings.band_samples, names, alpha)
+            sensors.check_memory(sensor, spp, self.settings.band_samples, names, alpha)
             if not self.settings.aov_layers and not self._served(scene):
                 return self._render_by_path(scene, sensor, seed, spp, log)
             film.prepare(self.aov_names())
             data = [self._render_views(scene, sensor, seed, spp, names, alpha, log=log)]
             timer = StageTimer(True, log)
             with timer('develop'):
-                image = _to_film(film, data)       # (evaluated: no work is left lazy)
+                image = to_film(film, data)       # (the parameter 'develop' hides the module)       # (evaluated: no work is left lazy)
             self._finish(timer, log)
             return image
 
@@ -173,11 +174,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         unknown = set(names) - set(develop.LAYERS)
         if unknown:
             raise ValueError(f'radiance_cache_splat: unknown layers {sorted(unknown)}')
-        sensor = _sensor(scene, sensor)
+        sensor = sensors.resolve(scene, sensor)
         names = tuple(names)
         if 'rgb' not in names:
             names = ('rgb',) + names
-        _check_memory(sensor, spp, self.settings.band_samples, names, False)
+        sensors.check_memory(sensor, spp, self.settings.band_samples, names, False)
         with dr.suspend_grad(), self._jit_log() as log:
             data = self._render_views(scene, sensor, seed, spp, names, False, max_new_records,
                                       log)
@@ -287,7 +288,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         each of its views (side by side in its film, sharing the caches:
         placement in each view costs what a single view's does): the
         (H, W, C + 1) output (:meth:`mi_splat.develop.Output.tensor`)."""
-        views = _views(sensor)
+        views = sensors.views(sensor)
         if len(views) == 1:
             return self._render_image(scene, sensor, seed, spp, names, alpha, budget, log)
         parts, stats = [], []
@@ -295,7 +296,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             parts.append(np.array(self._render_image(scene, view, seed + 7919 * i, spp, names,
                                                      alpha, budget, log)))
             stats.append(self.stats)
-        self.stats = {**_join_stats(stats), 'views': len(views)}
+        self.stats = {**join_stats(stats), 'views': len(views)}
         return mi.TensorXf(np.concatenate(parts, axis=1))
 
     def _render_image(self, scene, sensor, seed, spp, names, alpha, budget=None, log=None):
@@ -320,7 +321,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 timer = StageTimer(self.settings.stage_timing, log)
         finally:
             self._release()
-        self.stats = _join_stats(stats)
+        self.stats = join_stats(stats)
         if 'records' in names:
             output.put_records(self._record_count_image(sensor))
         return output.tensor()
@@ -440,7 +441,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         if self._scene_key is not None and key != self._scene_key:
             self.clear_cache()
         if key != self._scene_key or self.context is None:
-            _check_media(scene, shapes)
+            sensors.check_media(scene, shapes)
             s = self.settings
             self.context = SceneContext(
                 scene=scene,
@@ -477,7 +478,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         """The normalised indirect irradiance (H, W, 3) that ``cache``'s records
         give at one G-buffer point per pixel centre, ``(x + 0.5, y + 0.5) / size``
         (zero where no record contributes)."""
-        sensor = _sensor(scene, sensor)
+        sensor = sensors.resolve(scene, sensor)
         grid = SampleGrid.centres(sensor.film())
         w, h = grid.width, grid.height
         with dr.suspend_grad():
@@ -505,127 +506,3 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
 
 _to_film = develop.to_film
-
-
-# Resident bytes per sample of a band while it renders, at its peak:
-# measured 72-76 (Cornell box, sun-and-sky Sponza, 4 spp, with and without
-# AOVs) and 134 (glossy Cornell box: radiance records' buffer and the camera
-# rays the glossy lobes read) with benchmarks/memory.py; this is above both.
-BYTES_PER_SAMPLE = 160
-# ... and per direct-light ray where the film's filter is not a box (each
-# ray is developed at its own position: its light, position and weight)
-BYTES_PER_RAY = 32
-
-
-def _check_memory(sensor, spp, band_samples, names, alpha):
-    """Refuse, before anything runs, a render that cannot fit in memory: a
-    band's samples (BYTES_PER_SAMPLE each, and BYTES_PER_RAY per
-    direct-light ray where the filter is not a box) and the film's pixels,
-    held three times over (the developed image, the film's block, the
-    result), against the machine's memory (LLVM backend; other backends
-    are not checked)."""
-    if not mi.variant().startswith('llvm'):
-        return
-    try:
-        total = os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
-    except (ValueError, OSError, AttributeError):
-        return
-    film = sensor.film()
-    w, h = [int(v) for v in film.crop_size()]
-    spp = spp or sensor.sampler().sample_count()
-    channels = sum(develop.width(n, alpha) for n in names) + 1     # (+ the weight)
-    per_sample = BYTES_PER_SAMPLE
-    if not film.rfilter().is_box_filter():
-        per_sample += BYTES_PER_RAY * 8 * 2          # (up to 8 rays, and their refinement)
-    need = min(w * h * spp, band_samples) * per_sample + 3 * w * h * channels * 4
-    if need > 0.9 * total:
-        raise MemoryError(
-            f'radiance_cache_splat: a {w} x {h} render of {channels} channels needs about '
-            f'{need / 2**30:.1f} GiB, more than this machine has ({total / 2**30:.1f} GiB): '
-            'render fewer layers or a smaller film')
-
-
-def _join_stats(parts: list) -> dict:
-    """The stats of a render made in bands: counts summed, the caches'
-    sizes and coverage of the end, stage times summed."""
-    if len(parts) == 1:
-        return {**parts[0], 'bands': 1}
-    last = parts[-1]
-    out = dict(last)
-    for key in ('new_records', 'new_radiance_records', 'uncovered', 'rays', 'samples',
-                'splat_pairs', 'invalid_samples', 'direct_refined', 'direct_light_only'):
-        out[key] = sum(p[key] for p in parts)
-    out['passes'] = max(p['passes'] for p in parts)
-    out['converged'] = out['uncovered'] == 0
-    served = sum(p['samples'] for p in parts)
-    out['covered'] = sum(p['covered'] * p['samples'] for p in parts) / max(served, 1)
-    out['seconds'] = {k: sum(p['seconds'][k] for p in parts) for k in last['seconds']}
-    out['clamped'] = {kind: {b: sum(p['clamped'].get(kind, {}).get(b, 0) for p in parts)
-                             for b in ('min', 'max')} for kind in last['clamped']}
-    out['bands'] = len(parts)
-    return out
-
-
-SENSORS = ('PerspectiveCamera', 'ThinLensCamera', 'OrthographicCamera', 'BatchSensor')
-
-
-def _views(sensor) -> list:
-    """The sensors whose films make up ``sensor``'s: itself, or the views of
-    a batch sensor of perspective cameras, rebuilt from its parameters
-    (Mitsuba does not give its sub-sensors to Python), each with a film of
-    its part of the batch film and the batch's filter and sampler."""
-    if sensor.class_name() != 'BatchSensor':
-        return [sensor]
-    params = mi.traverse(sensor)
-    keys = list(params.keys())
-    prefixes = [k[:-len('.to_world')] for k in keys
-                if k.endswith('.to_world') and k.count('.') == 1]
-    width = [int(v) for v in sensor.film().size()]
-    sizes = [[int(v) for v in params[f'{p}.film.size']] for p in prefixes]
-    if not prefixes or any(f'{p}.x_fov' not in params for p in prefixes) \
-            or sum(w for w, _ in sizes) != width[0]:
-        raise NotImplementedError(
-            'radiance_cache_splat: this batch sensor\'s views cannot be rebuilt (only batches '
-            'of distinct perspective cameras can): render each view with its own sensor')
-    views = []
-    for p, (w, h) in zip(prefixes, sizes):
-        matrix = np.array(params[f'{p}.to_world'].matrix)
-        views.append(mi.load_dict({
-            'type': 'perspective', 'fov_axis': 'x', 'fov': float(params[f'{p}.x_fov'][0]),
-            'near_clip': float(params[f'{p}.near_clip']),
-            'far_clip': float(params[f'{p}.far_clip']),
-            'principal_point_offset_x': float(params[f'{p}.principal_point_offset_x'][0]),
-            'principal_point_offset_y': float(params[f'{p}.principal_point_offset_y'][0]),
-            'to_world': mi.ScalarTransform4f(matrix[..., 0] if matrix.ndim == 3 else matrix),
-            'film': {'type': 'hdrfilm', 'width': w, 'height': h,
-                     'rfilter': sensor.film().rfilter()},
-            'sampler': sensor.sampler().clone()}))
-    return views
-
-
-def _check_media(scene, shapes):
-    """Participating media are refused with the reason: the records gather
-    surface light only, and ``path``, the reference, ignores media too (the
-    ground truth of a scene with media is ``volpath``)."""
-    where = [s.id() or s.class_name() for s in shapes
-             if s.interior_medium() is not None or s.exterior_medium() is not None]
-    where += [f'sensor {s.id() or s.class_name()}' for s in scene.sensors()
-              if s.get_medium() is not None]
-    if where:
-        raise NotImplementedError(
-            'radiance_cache_splat: participating media are not supported (a medium on '
-            f'{", ".join(where[:3])}{" ..." if len(where) > 3 else ""}): the records gather '
-            "surface light only; render this scene with Mitsuba's volpath")
-
-
-def _sensor(scene, sensor):
-    if isinstance(sensor, int):
-        sensors = scene.sensors()
-        if not 0 <= sensor < len(sensors):
-            raise IndexError(f'radiance_cache_splat: sensor index {sensor} out of range')
-        sensor = sensors[sensor]
-    if sensor.class_name() not in SENSORS:
-        raise NotImplementedError(
-            f'radiance_cache_splat: a {sensor.class_name()} cannot be splatted onto (records '
-            f'are projected into the image): use one of {", ".join(SENSORS)}')
-    return sensor

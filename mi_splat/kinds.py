@@ -79,11 +79,13 @@ class RecordKind:
         return records
 
     def apply(self, prepared, target: SplatTarget, buffer: SplatBuffer, counters) -> dict:
-        """Accumulate prepared records into ``buffer``; returns work counters."""
+        """Accumulate prepared records into ``buffer``; returns its
+        :class:`mi_splat.splat.SplatWork`."""
         raise NotImplementedError
 
     def splat(self, records, target: SplatTarget, buffer: SplatBuffer, counters) -> dict:
-        """Accumulate ``records`` into ``buffer``; returns work counters."""
+        """Accumulate ``records`` into ``buffer``; returns its
+        :class:`mi_splat.splat.SplatWork`."""
         return self.apply(self.prepare(records, target, counters), target, buffer, counters)
 
     def outgoing(self, buffer: SplatBuffer, gb: GBuffer, grid, holes: bool = True) -> tuple:
@@ -128,7 +130,7 @@ class IrradianceKind(RecordKind):
     def apply(self, boxes, target, buffer, counters):                 # Algorithm 1
         if boxes is not None:
             splat.apply(boxes, target, buffer, self.weighting)
-        return {}
+        return splat.SplatWork()
 
     def outgoing(self, buffer, gb, grid, holes=True):
         E = self.filled(buffer, gb.valid, grid, holes)

@@ -30,7 +30,7 @@ from . import direct, gbuffer, hsh, jit, placement, traced
 from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings
 from .lights import LightRouting
-from .splat import TILE, SplatBuffer, SplatTarget
+from .splat import TILE, SplatBuffer, SplatTarget, SplatWork
 from .strata import PixelStrata
 
 
@@ -59,6 +59,27 @@ class RenderStats(TypedDict):
     bands: int                  # bands of rows the film was rendered in (band_samples)
     clamped: dict               # per kind: new records whose radius hit the 'min' or 'max' bound
     estimator: str              # 'splat', or 'path' where no surface gets records (served_anywhere)
+
+
+def join_stats(parts: list) -> dict:
+    """The stats of a render made in bands: counts summed, the caches'
+    sizes and coverage of the end, stage times summed."""
+    if len(parts) == 1:
+        return {**parts[0], 'bands': 1}
+    last = parts[-1]
+    out = dict(last)
+    for key in ('new_records', 'new_radiance_records', 'uncovered', 'rays', 'samples',
+                'splat_pairs', 'invalid_samples', 'direct_refined', 'direct_light_only'):
+        out[key] = sum(p[key] for p in parts)
+    out['passes'] = max(p['passes'] for p in parts)
+    out['converged'] = out['uncovered'] == 0
+    served = sum(p['samples'] for p in parts)
+    out['covered'] = sum(p['covered'] * p['samples'] for p in parts) / max(served, 1)
+    out['seconds'] = {k: sum(p['seconds'][k] for p in parts) for k in last['seconds']}
+    out['clamped'] = {kind: {b: sum(p['clamped'].get(kind, {}).get(b, 0) for p in parts)
+                             for b in ('min', 'max')} for kind in last['clamped']}
+    out['bands'] = len(parts)
+    return out
 
 
 class StageTimer:
@@ -145,7 +166,7 @@ class KindRun:
         self.buffer = SplatBuffer(target.grid.count)
         self.valid = self.seek = kind.serves(target.gb)    # (placement covers every one)
         self.max_new = max(0, settings.max_records - self.cached)
-        self.work = {}
+        self.work = SplatWork()
         self.made = []          # this render's records so far
 
     def release(self):
@@ -158,8 +179,7 @@ class KindRun:
         with self.timer(self.kind.stages[1]):
             work = self.kind.apply(records, self.target, self.buffer, self.counters) \
                 if prepared else self.kind.splat(records, self.target, self.buffer, self.counters)
-            for key, value in work.items():
-                self.work[key] = self.work.get(key, 0) + value
+            self.work = self.work + work
 
     def uncovered(self) -> mi.Bool:
         return self.kind.weighting.uncovered(self.buffer, self.seek)
@@ -389,7 +409,7 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     record_rays = sum(r.rays + counts.get(f'{run.kind.name}_hits', 0) * run.kind.hit_rays
                       for run, r in zip(runs, placed))
     radiance = next((run for run in runs if run.kind.layer == 'glossy'), None)
-    work_r = radiance.work if radiance else {}
+    work_r = radiance.work if radiance else SplatWork()
     clamped = {run.kind.name: {b: counts.get(f'{run.kind.name}_clamped_{b}', 0)
                                for b in ('min', 'max')} for run in runs}
     return RenderStats(
@@ -407,6 +427,6 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
             'materials': ctx.materials.summary() if ctx.materials else [],
             'order': radiance.kind.cache.order if radiance else 0,
             'coefficients': hsh.count(ctx.materials.order) if glossy else 0,
-            'candidate_pairs': work_r.get('candidates', 0),
-            'flat_pairs': work_r.get('flat', 0), 'tilted_pairs': work_r.get('tilted', 0)},
+            'candidate_pairs': work_r.candidates,
+            'flat_pairs': work_r.flat, 'tilted_pairs': work_r.tilted},
         seconds=timer.seconds())

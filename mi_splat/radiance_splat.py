@@ -34,8 +34,8 @@ import mitsuba as mi
 
 from . import brdf, hsh, jit
 from .records import RadianceRecordSet
-from .splat import (TILE, SplatBuffer, SplatTarget, Weighting, contributes, pair_tile, prepare,
-                    record_weight, sphere_meets_tile)
+from .splat import (TILE, SplatBuffer, SplatTarget, SplatWork, Weighting, contributes, pair_tile,
+                    prepare, record_weight, sphere_meets_tile)
 
 FLAT_EPS = 1e-6            # 1 - n . n_k below which a pair is not tilted
 MAX_CANDIDATES = 1 << 24   # (record, sample) candidates per launch
@@ -47,7 +47,7 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
     """Accumulate ``records`` into ``buffer`` (in place).  Returns the work
     done: candidate (record, sample) pairs, and the flat and tilted pairs
     that passed Eq. (3)."""
-    work = {'candidates': 0, 'flat': 0, 'tilted': 0}
+    work = SplatWork()
     if records is None or len(records) == 0 or not materials.cached:
         return work
     K = len(records)
@@ -61,7 +61,7 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
                          + dr.gather(mi.UInt32, boxes.count, last))
     per_pair = TILE * TILE * grid.spp
     total = pairs * per_pair
-    work['candidates'] = total
+    work.candidates = total
     for start in range(0, total, MAX_CANDIDATES):
         n = min(MAX_CANDIDATES, total - start)
         rec, sample, w, tilted = _pairs(boxes, target, weighting.dev.accuracy, per_pair,
@@ -69,8 +69,8 @@ def splat_radiance(records: RadianceRecordSet | None, target: SplatTarget, buffe
         dr.eval(rec, sample, w, tilted)
         flat = jit.compress(~tilted)
         tilt = jit.compress(tilted)
-        work['flat'] += dr.width(flat)
-        work['tilted'] += dr.width(tilt)
+        work.flat += dr.width(flat)
+        work.tilted += dr.width(tilt)
         if dr.width(flat) > 0:
             r, s, ww = [dr.gather(type(v), v, flat) for v in (rec, sample, w)]
             buffer.add(s, weighting.accumulated(ww), _eval_flat(records, gb, materials, r, s))

@@ -81,6 +81,19 @@ class Weighting:
 
 
 @dataclass
+class SplatWork:
+    """The pairs a splat enumerated (radiance records: ``candidates``) and
+    that passed Eq. (3), ``flat`` (normals agree) or ``tilted``."""
+    candidates: int = 0
+    flat: int = 0
+    tilted: int = 0
+
+    def __add__(self, other: 'SplatWork') -> 'SplatWork':
+        return SplatWork(self.candidates + other.candidates, self.flat + other.flat,
+                         self.tilted + other.tilted)
+
+
+@dataclass
 class SplatTarget:
     """The samples records are splatted onto: the G-buffer, its sensor and
     sample grid, and the bounding box (lo, hi) of each TILE x TILE pixel

@@ -102,7 +102,7 @@ def test_radiance_splat_equals_bruteforce_gather(sphere_render):
     records = integ.radiance_cache.records
     work = radiance_splat.splat_radiance(records, splat.SplatTarget.of(gb, sensor, grid), buf,
                                          splat.Weighting(a), integ.materials)
-    assert work['tilted'] > 0
+    assert work.tilted > 0
     kernel = np.array(buf.normalized()).T
 
     rec = records.to_numpy()
