@@ -259,11 +259,12 @@ def test_many_delta_lights_are_sampled():
     ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=4096))
     assert abs(img.mean() - ref.mean()) < 0.02 * ref.mean()
     # every lamp's pool of light where it should be: the image's 4 x 4 blocks
-    # (each 6 x 6 pixels) within 6% of the reference's
+    # (each 6 x 6 pixels) within 2% of the reference's (measured: 0.5%; one
+    # lamp 15% too bright moves a block by 5% and the mean by only 1.6%)
     blocks = lambda a: a.reshape(4, 6, 4, 6, 3).mean(axis=(1, 3))   # noqa: E731
     b, r = blocks(img), blocks(ref)
     lit = r > 0.05 * r.max()
-    assert np.all(np.abs(b - r)[lit] <= 0.06 * r[lit]), (b / np.maximum(r, 1e-9))
+    assert np.all(np.abs(b - r)[lit] <= 0.02 * r[lit]), (b / np.maximum(r, 1e-9))
 
 
 # ----------------------------------------------------------------------------

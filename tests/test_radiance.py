@@ -187,12 +187,14 @@ def test_near_mirror_is_traced():
     path = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 3}),
                               spp=256))
     assert layers['rgb'].mean() == pytest.approx(path.mean(), rel=0.02)
-    # and pixel by pixel: no more error than `path` at the same 16 spp
-    # (a lobe blurred by the cache would be off where the reflection varies)
-    same = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'path', 'max_depth': 3}),
-                              spp=16, seed=5))
-    err = lambda img: np.mean((img - path) ** 2 / (path ** 2 + 1e-2))   # noqa: E731
-    assert err(layers['rgb']) <= 1.5 * err(same), (err(layers['rgb']), err(same))
+    # and pixel by pixel, against a 4096-spp `path`: at most a fifth of the
+    # error of `path` at 64 spp (measured: 0.11; the traced light 10% off on
+    # half the sphere, which the mean hardly shows, gives 0.40)
+    integ = mi.load_dict({'type': 'path', 'max_depth': 3})
+    ref = np.array(mi.render(scene, integrator=integ, spp=4096, seed=9))
+    same = np.array(mi.render(scene, integrator=integ, spp=64, seed=5))
+    err = lambda img: np.mean((img - ref) ** 2 / (ref ** 2 + 1e-2))   # noqa: E731
+    assert err(layers['rgb']) <= 0.2 * err(same), (err(layers['rgb']), err(same))
 
 
 @pytest.mark.parametrize('params, match', [
