@@ -459,17 +459,19 @@ def test_refinement_goes_to_the_edges(rfilter):
     scene = edge_scene(rfilter)
     ref = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=8192))
     err, rays = {}, {}
+    refined = 0
     for name, D, bound in (('plain', 2, 0.0), ('refined', 2, 1e-3), ('all', 8, 0.0)):
         integ = splat_integrator(max_depth=2, direct_supersampling=D, direct_refine=bound)
         img = np.array(mi.render(scene, integrator=integ, spp=4, seed=2))
         assert abs(img.mean() - ref.mean()) < 0.01 * ref.mean()
         err[name] = np.mean((img - ref) ** 2)
         rays[name] = integ.stats['rays']
-        if name == 'refined':
-            n = integ.stats['direct_refined']
-            assert 0.02 * 48 * 48 < n < 0.3 * 48 * 48
-            # camera ray, spot and point shadow rays: 3 per direct-light ray
-            assert rays[name] == rays['plain'] + n * 4 * 2 * 3 * 3
+        refined = max(refined, integ.stats['direct_refined'])
+    assert 0.02 * 48 * 48 < refined < 0.3 * 48 * 48
+    # a refined pixel casts what four times the direct rays cast there
+    # (the render with D = 8 everywhere tells what that is per pixel)
+    per_pixel = (rays['all'] - rays['plain']) / (48 * 48)
+    assert rays['refined'] - rays['plain'] == refined * per_pixel
     # (with a Gaussian the edges' error spreads to neighbours left unrefined)
     assert err['refined'] < 0.55 * err['plain']
     assert err['refined'] < (1.2 if rfilter == 'box' else 2.5) * err['all']
