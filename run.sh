@@ -43,7 +43,7 @@ setup() {
     if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
         echo "[setup] installing mi_splat and its dependencies into .venv" >&2
         .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-        .venv/bin/python -m pip install -q -e ".[eval,test,denoise]"
+        .venv/bin/python -m pip install -q -e ".[eval,test,denoise,cluster]"
         echo "$want" > "$stamp"
     fi
 }

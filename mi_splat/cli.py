@@ -66,6 +66,9 @@ def _parser():
     ref.add_argument('--spp', type=int, default=2048)
     ref.add_argument('--max-depth', type=int, default=3)
     ref.add_argument('-o', '--output', help='also write the reference to this EXR')
+    ref.add_argument('--cluster', metavar='ADDRESS',
+                     help="render its passes on a Dask cluster: 'local', 'local:N' (N worker "
+                          "processes) or a scheduler 'tcp://host:port' (the image is the same)")
 
     b = sub.add_parser('budget', help='split a render\'s error into measured parts (direct, '
                                       'records, edges, interpolation, reference)')
@@ -171,7 +174,7 @@ def main(argv=None) -> int:
         return {'render': _render, 'reference': _reference, 'sweep': _sweep,
                 'walkthrough': _walkthrough, 'budget': _budget,
                 'check': _check}[args.command](args)
-    except (RuntimeError, ValueError, NotImplementedError) as e:
+    except (RuntimeError, ValueError, NotImplementedError, ConnectionError, ImportError) as e:
         # Mitsuba's parser and the plugin's checks: the first line says what is wrong
         lines = [line for line in str(e).splitlines() if line.strip()]
         print(f'error: {lines[-1] if lines else type(e).__name__}', file=sys.stderr)
@@ -227,7 +230,8 @@ def _reference(args) -> int:
 
     from .reference import cached_reference
 
-    img = cached_reference(args.scene, args.res, spp=args.spp, max_depth=args.max_depth)
+    img = cached_reference(args.scene, args.res, spp=args.spp, max_depth=args.max_depth,
+                           cluster=args.cluster)
     if args.output:
         pathlib.Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         mi.Bitmap(img).write(args.output)

@@ -15,6 +15,7 @@ resolution and the settings, so sweeps, tests and benchmarks reuse them.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -40,18 +41,77 @@ def load_scene(path, res: int | None = None, **params):
     return mi.load_file(str(path), **args)
 
 
-def render_path(scene, spp: int, max_depth: int = 3, pass_spp: int = 256, seed: int = 0,
+PASS_SPP = 256      # samples per pixel of one pass (one task on a cluster)
+
+
+def passes(spp: int, seed: int, pass_spp: int = PASS_SPP) -> list:
+    """The passes ``(spp, seed)`` of a ``path`` render of ``spp`` samples
+    per pixel: fixed by the spp and the seed alone (never by a cluster)."""
+    count = max(1, -(-spp // pass_spp))
+    return [(min(pass_spp, spp - i * pass_spp) if spp > pass_spp else spp, seed * 100003 + i)
+            for i in range(count)]
+
+
+def combine(images, plan) -> np.ndarray:
+    """The passes' images (float32, in ``plan``'s order) as the render's
+    mean, weighted by their spp, summed in float64 in that order."""
+    acc = None
+    for img, (n, _) in zip(images, plan):
+        img = np.asarray(img, dtype=np.float64) * n
+        acc = img if acc is None else acc + img
+    return (acc / sum(n for n, _ in plan)).astype(np.float32)
+
+
+def render_path(scene, spp: int, max_depth: int = 3, pass_spp: int = PASS_SPP, seed: int = 0,
                 show_progress: bool = False) -> np.ndarray:
     """Average of ``path`` renders totalling ``spp`` samples per pixel."""
     integrator = mi.load_dict({'type': 'path', 'max_depth': max_depth})
-    passes = max(1, -(-spp // pass_spp))
-    acc = None
-    for i in progress(range(passes), desc='path reference', enabled=show_progress):
-        n = min(pass_spp, spp - i * pass_spp) if spp > pass_spp else spp
-        img = np.array(mi.render(scene, integrator=integrator, spp=n,
-                                 seed=seed * 100003 + i), dtype=np.float64) * n
-        acc = img if acc is None else acc + img
-    return (acc / spp).astype(np.float32)
+    plan = passes(spp, seed, pass_spp)
+    images = (np.array(mi.render(scene, integrator=integrator, spp=n, seed=s), np.float32)
+              for n, s in progress(plan, desc='path reference', enabled=show_progress))
+    return combine(images, plan)
+
+
+_SCENES = {}        # (a worker's loaded scenes: one load per worker, not per task)
+
+
+def _render_pass(scene_file: str, res: int, max_depth: int, spp: int, seed: int,
+                 variant: str) -> np.ndarray:
+    """One pass of a reference, on a cluster worker."""
+    from .cluster import setup_worker
+    setup_worker(variant)
+    key = (scene_file, res)
+    if key not in _SCENES:
+        _SCENES.clear()
+        _SCENES[key] = load_scene(scene_file, res)
+    integrator = mi.load_dict({'type': 'path', 'max_depth': max_depth})
+    return np.array(mi.render(_SCENES[key], integrator=integrator, spp=spp, seed=seed),
+                    np.float32)
+
+
+def _halves_on_cluster(c, scene_file, res: int, spp: int, max_depth: int, parts_dir,
+                       show_progress: bool) -> tuple:
+    """``(halves, pass files)``: the two halves rendered pass by pass across the cluster ``c``: every
+    pass finished is kept in ``parts_dir`` (a job cut short loses only the
+    passes running), every pass found there is not rendered again, and the
+    passes are combined in their fixed order (the image is the in-process
+    one, bit for bit).  The kept passes are removed once both halves are
+    written."""
+    from .cluster import map_tasks
+    plans = [passes(max(1, spp // 2), 1 + h) for h in (0, 1)]
+    jobs = [(h, i, n, s) for h, plan in enumerate(plans) for i, (n, s) in enumerate(plan)]
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    files = {(h, i): parts_dir / f'{h}_{i}.npy' for h, i, _, _ in jobs}
+    missing = [j for j in jobs if not files[j[:2]].exists()]
+    tasks = [(str(pathlib.Path(scene_file).resolve()), res, max_depth, n, s, mi.variant())
+             for _, _, n, s in missing]
+    for k, img in map_tasks(c, _render_pass, tasks, 'reference passes', show_progress):
+        path = files[missing[k][:2]]
+        tmp = path.with_suffix('.tmp.npy')
+        np.save(tmp, img)
+        os.replace(tmp, path)
+    return [combine([np.load(files[(h, i)]) for i in range(len(plan))], plan)
+            for h, plan in enumerate(plans)], list(files.values())
 
 
 def noise_relmse(a, b, eps: float = 1e-2) -> float:
@@ -121,14 +181,29 @@ def cached_halves(paths, render_half) -> list:
 
 
 def reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3, cache_dir=None,
-              show_progress: bool = True) -> Reference:
+              show_progress: bool = True, cluster: str | None = None) -> Reference:
     """The reference of ``scene_file`` at ``res`` (two halves of ``spp / 2``
-    samples), rendered once and cached."""
+    samples), rendered once and cached.  ``cluster`` (``'local'``,
+    ``'local:N'``, ``'tcp://host:port'``: :mod:`mi_splat.cluster`) renders
+    its passes across a Dask cluster; the image is the same, bit for bit."""
+    if not isinstance(scene_file, (str, os.PathLike)):
+        raise TypeError('reference: the scene must be named by its XML file (a scene object '
+                        'cannot travel to cluster workers, nor key the cache)')
     cache_dir = pathlib.Path(cache_dir or DEFAULT_DIR)
     stem = pathlib.Path(scene_file).stem
     base = f'{stem}_{res}_path{max_depth}_{spp}spp_' \
            f'{reference_key(scene_file, res, spp, max_depth)}'
     paths = [cache_dir / f'{base}_{h}.exr' for h in 'ab']
+    if cluster is not None and not all(p.exists() for p in paths):
+        from .cluster import client
+        with client(cluster) as c:
+            halves, parts = _halves_on_cluster(c, scene_file, res, spp, max_depth,
+                                               cache_dir / 'passes' / base, show_progress)
+        cached_halves(paths, lambda i: halves[i])
+        for part in parts:
+            part.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            (cache_dir / 'passes' / base).rmdir()
     scene = None
 
     def render_half(i):
@@ -141,6 +216,7 @@ def reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3, cache_d
 
 
 def cached_reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3,
-                     cache_dir=None, show_progress: bool = True) -> np.ndarray:
+                     cache_dir=None, show_progress: bool = True,
+                     cluster: str | None = None) -> np.ndarray:
     """The reference image of ``scene_file`` at ``res`` (see :func:`reference`)."""
-    return reference(scene_file, res, spp, max_depth, cache_dir, show_progress).image
+    return reference(scene_file, res, spp, max_depth, cache_dir, show_progress, cluster).image
