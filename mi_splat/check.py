@@ -39,7 +39,6 @@ import numpy as np
 from .evaluation import denoise
 from .evaluation.metrics import relmse
 from .evaluation.timing import timed
-from .progress import progress
 from .reference import Reference, cached_halves, render_path
 from .settings import split_experimental
 
@@ -347,18 +346,34 @@ def index(rows: list, file: pathlib.Path, settings: dict) -> pathlib.Path:
     return file
 
 
+def _check_task(path: str, res, spp, ref_spp, search, out, cache_dir, variant) -> Row:
+    """One scene's row, in this process or on a cluster worker (a scene's
+    failure is its row)."""
+    from .cluster import setup_worker
+    setup_worker(variant)
+    try:
+        return check_scene(path, res, spp, ref_spp, search, out, cache_dir)
+    except Exception as e:  # noqa: BLE001
+        return Row(scene=str(path), status='failed', reason=_first_line(e))
+
+
 def run(targets, res: int = 128, spp: int = 8, ref_spp: int = 1024, search=(), out_dir='out/check',
-        show_progress: bool = True, cache_dir=None) -> list:
+        show_progress: bool = True, cache_dir=None, cluster: str | None = None) -> list:
     """``check`` over every scene of ``targets``; writes the sheets and
-    ``index.md`` into ``out_dir``; returns the rows."""
+    ``index.md`` into ``out_dir``; returns the rows.  ``cluster``
+    (:mod:`mi_splat.cluster`): one task per scene across a Dask cluster,
+    each timing the splat and ``path`` on its own worker (the paths are
+    resolved there: a shared file system)."""
+    from .cluster import client, map_tasks
     files = scene_files(targets)
-    out = pathlib.Path(out_dir)
-    rows = []
-    for f in progress(files, desc='check', enabled=show_progress):
-        try:
-            rows.append(check_scene(f, res, spp, ref_spp, search, out, cache_dir))
-        except Exception as e:  # noqa: BLE001  (one scene's failure is its row)
-            rows.append(Row(scene=str(f), status='failed', reason=_first_line(e)))
+    out = pathlib.Path(out_dir).resolve()
+    search = [str(pathlib.Path(d).resolve()) for d in search]
+    tasks = [(str(pathlib.Path(f).resolve()), res, spp, ref_spp, search, out, cache_dir,
+              mi.variant()) for f in files]
+    rows = [None] * len(files)
+    with client(cluster) as c:
+        for i, row in map_tasks(c, _check_task, tasks, 'check', show_progress):
+            rows[i] = row
     index(rows, out / 'index.md', {'res': res, 'spp': spp, 'ref_spp': ref_spp,
                                    'variant': mi.variant()})
     return rows

@@ -59,6 +59,9 @@ def _parser():
     c.add_argument('--ref-spp', type=int, default=1024)
     c.add_argument('-o', '--out', default='out/check', help='folder of the sheets and index.md')
     c.add_argument('--json', action='store_true', help='print the rows as JSON')
+    c.add_argument('--cluster', metavar='ADDRESS',
+                   help="one task per scene on a Dask cluster: 'local', 'local:N' or "
+                        "'tcp://host:port'")
 
     ref = sub.add_parser('reference', help='render (or find) a cached converged path reference')
     ref.add_argument('scene')
@@ -206,7 +209,8 @@ def _check(args) -> int:
     if args.json:
         _log_to_stderr()
     rows = check.run(args.targets, res=args.res, spp=args.spp, ref_spp=args.ref_spp,
-                     search=args.search, out_dir=args.out, show_progress=not args.json)
+                     search=args.search, out_dir=args.out, show_progress=not args.json,
+                     cluster=args.cluster)
     if args.json:
         print(check.as_json(rows))
         return 0

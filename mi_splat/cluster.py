@@ -5,8 +5,10 @@
 (2 by default) for the job and closes it after; ``'tcp://host:port'`` uses an
 existing scheduler (a Slurm or PBS allocation through ``dask-jobqueue``, or
 workstations running ``dask worker``).  Each worker runs one task at a time
-(one Dask thread) and sets Dr.Jit's thread count to its share of the
-machine's cores.  Dask is an optional extra (``pip install mi_splat[cluster]``).
+(one Dask thread) and keeps Dr.Jit's own thread count (every core of its
+machine): set to one thread inside a Dask worker, Dr.Jit 1.5 hung the
+splat's render (``path`` rendered), so the workers of a local cluster share
+the cores.  Dask is an optional extra (``pip install mi_splat[cluster]``).
 
 A task names its scene by file (resolved on the worker: a shared file system,
 the usual case on a cluster); a scene object cannot travel and is refused.
@@ -47,11 +49,8 @@ def client(address: str | None, timeout: float = 10.0):
         raise ImportError("cluster: Dask's distributed is not installed "
                           "(pip install 'mi_splat[cluster]')") from e
     if kind == 'local':
-        cores = os.cpu_count() or 1
         with LocalCluster(n_workers=arg, threads_per_worker=1, processes=True,
-                          dashboard_address=None, env={'MI_SPLAT_THREADS':
-                                                       str(max(1, cores // arg))}) as cluster, \
-                Client(cluster) as c:
+                          dashboard_address=None) as cluster, Client(cluster) as c:
             yield c
         return
     try:
@@ -69,16 +68,11 @@ def client(address: str | None, timeout: float = 10.0):
 
 
 def setup_worker(variant: str):
-    """In a task: Mitsuba's variant, the plugin, and Dr.Jit's thread count
-    (``MI_SPLAT_THREADS``, the worker's share of the cores)."""
-    import drjit as dr
+    """In a task: Mitsuba's variant and the plugin."""
     import mitsuba as mi
     if mi.variant() != variant:
         mi.set_variant(variant)
     import mi_splat  # noqa: F401,F811  (registers the plugin)
-    threads = os.environ.get('MI_SPLAT_THREADS')
-    if threads and dr.thread_count() != int(threads):
-        dr.set_thread_count(int(threads))
 
 
 def map_tasks(c, fn, tasks: list, desc: str, show_progress: bool = True):

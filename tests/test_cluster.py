@@ -103,3 +103,22 @@ def test_scene_objects_cannot_travel():
     with pytest.raises(ValueError, match="not 'local'"):
         with cluster.client('somewhere'):
             pass
+
+
+def test_check_runs_one_task_per_scene(tmp_path):
+    """``check`` on a cluster: one task per scene, the same rows as in this
+    process where they do not depend on time (the splat's records, its
+    brightness to the rounding of its atomic sums, the refusal of a scene
+    that cannot render)."""
+    from mi_splat import check
+    bad = tmp_path / 'bad.xml'
+    bad.write_text('<scene version="3.0.0"><shape type="no_such_plugin"/></scene>')
+    targets = [str(SCENES / 'cornell_box.xml'), str(bad)]
+    kw = dict(res=24, spp=2, ref_spp=16, cache_dir=tmp_path / 'refs', show_progress=False)
+    here = check.run(targets, out_dir=tmp_path / 'here', **kw)
+    far = check.run(targets, out_dir=tmp_path / 'far', cluster='local:2', **kw)
+    assert [r.status for r in far] == [r.status for r in here] == ['ok', 'refused']
+    assert far[0].records == here[0].records
+    assert far[0].brightness == pytest.approx(here[0].brightness, rel=1e-6)   # (atomics)
+    assert far[1].reason == here[1].reason
+    assert (tmp_path / 'far' / 'index.md').exists()
