@@ -17,7 +17,6 @@ the usual case on a cluster); a scene object cannot travel and is refused.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 
 
@@ -85,8 +84,7 @@ def map_tasks(c, fn, tasks: list, desc: str, show_progress: bool = True):
             yield i, fn(*task)
         return
     from distributed import as_completed
-    futures = [c.submit(fn, *task, key=f'{desc}-{i}-{os.getpid()}', pure=False)
-               for i, task in enumerate(tasks)]
+    futures = [c.submit(fn, *task, pure=False) for task in tasks]    # (keys unique per call)
     index = {f.key: i for i, f in enumerate(futures)}
     for f in progress(as_completed(futures), desc=desc, enabled=show_progress,
                       total=len(futures)):

@@ -109,20 +109,31 @@ class RecordSettings:
     sector_bound: float = 0.0   # the same per azimuth sector, after the clamps (0: none)
 
 
-def chunked(points, settings, kind, compute):
-    """Run ``compute(sub_points, chunk_index)`` over chunks of at most
-    ``settings.max_lanes`` hemisphere samples and join the results."""
+def chunked(points, settings, kind, compute, seed: int, counters=None, tag: str = ''):
+    """Records of either kind over chunks of at most ``settings.max_lanes``
+    hemisphere samples: ``compute(sub_points, chunk_seed, counters)`` gives
+    a chunk's records (unevaluated) and the shadow rays each hit casts.
+    Returns the joined records and the rays: with ``counters``
+    (:class:`mi_splat.jit.Counters`) the hemisphere rays only, the hits
+    counted there (``<tag>_hits``); without, the records evaluated and their
+    hits' rays read at once."""
+    own = counters is None
+    counters = counters or jit.Counters()
     K = len(points)
     chunk = max(1, settings.max_lanes // settings.strat.count)
-    if K <= chunk or points.pad:
-        return compute(points, 0)
-    parts, rays = [], 0
-    for c, start in enumerate(range(0, K, chunk)):
-        index = dr.arange(mi.UInt32, min(K, start + chunk) - start) + jit.one(mi.UInt32, start)
-        rec, r = compute(points.at(index), c)
+    subs = [points] if K <= chunk or points.pad else [
+        points.at(dr.arange(mi.UInt32, min(K, start + chunk) - start) + jit.one(mi.UInt32, start))
+        for start in range(0, K, chunk)]
+    parts, rays, per_hit = [], 0, 0
+    for c, sub in enumerate(subs):
+        rec, per_hit = compute(sub, seed * 7919 + c, counters)
         parts.append(rec)
-        rays += r
-    return kind.concat(parts), rays
+        rays += (len(sub) - sub.pad) * settings.strat.count
+    records = parts[0] if len(parts) == 1 else kind.concat(parts)
+    if own:
+        records.eval()
+        rays += counters.read()[f'{tag}_hits'] * per_hit
+    return records, rays
 
 
 # TEA rounds of the jitter hash.  4 rounds over consecutive cell indices

@@ -24,8 +24,8 @@ from .hemisphere import RecordPoints, RecordSettings, Stratification
 from .kinds import IrradianceKind, RadianceKind
 from .lights import LightRouting
 from .progress import progress
-from .pipeline import (SceneContext, StageTimer, join_stats, prepare, render_samples,
-                       served_anywhere)
+from .pipeline import (RenderStats, SceneContext, StageTimer, join_stats, prepare,
+                       render_samples, served_anywhere)
 from .records import RadianceCache, RecordCache
 from .splat import SplatBuffer, SplatTarget, Weighting
 
@@ -155,7 +155,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             data = [self._render_views(scene, sensor, seed, spp, names, alpha, log=log)]
             timer = StageTimer(True, log)
             with timer('develop'):
-                image = to_film(film, data)       # (the parameter 'develop' hides the module)       # (evaluated: no work is left lazy)
+                # (evaluated: no work is left lazy; the parameter 'develop' hides the module)
+                image = to_film(film, data)
             self._finish(timer, log)
             return image
 
@@ -215,14 +216,12 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                    'reason': 'no surface of the scene gets records'} for e in scene.emitters()]
         film = sensor.film()
         count = int(dr.prod(film.crop_size())) * (spp or sensor.sampler().sample_count())
-        self.stats = {
-            'estimator': 'path', 'records': len(self.cache), 'new_records': 0,
-            'radiance_records': len(self.radiance_cache), 'new_radiance_records': 0,
-            'passes': 0, 'uncovered': 0, 'converged': True, 'covered': 1.0, 'rays': 0,
+        self.stats = {   # (RenderStats' keys, every count of the splat's work zero)
+            **dict.fromkeys(RenderStats.__annotations__, 0),
+            'estimator': 'path', 'records': len(self.cache),
+            'radiance_records': len(self.radiance_cache), 'converged': True, 'covered': 1.0,
             'hemisphere_samples': self.strat.count, 'samples': count, 'lights': lights,
-            'splat_pairs': 0, 'harmonics': {}, 'seconds': {**seconds, 'other': 0.0},
-            'invalid_samples': 0, 'direct_refined': 0, 'direct_light_only': 0,
-            'direct_supersampling': 0, 'bands': 1, 'clamped': {},
+            'harmonics': {}, 'seconds': {**seconds, 'other': 0.0}, 'bands': 1, 'clamped': {},
             'jit': log.summary()}
         return image
 

@@ -68,20 +68,9 @@ def compute_records(scene: mi.Scene, points: RecordPoints, settings: RecordSetti
     without, the records are evaluated and the hits read at once.
     """
     routing = routing or LightRouting(scene)
-    own = counters is None
-    counters = counters or jit.Counters()
-    per_hit = [0]
-
-    def chunk(sub, c):
-        rec, hit_rays = _compute_chunk(scene, routing, sub, settings, accuracy,
-                                       seed * 7919 + c, path_integrator, counters, tag)
-        per_hit[0] = hit_rays
-        return rec, (len(sub) - sub.pad) * settings.strat.count
-    records, rays = chunked(points, settings, RecordSet, chunk)
-    if own:
-        records.eval()
-        rays += counters.read()[f'{tag}_hits'] * per_hit[0]
-    return records, rays
+    return chunked(points, settings, RecordSet, lambda sub, s, counters: _compute_chunk(
+        scene, routing, sub, settings, accuracy, s, path_integrator, counters, tag),
+        seed, counters, tag)
 
 
 def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integrator,

@@ -148,11 +148,6 @@ def served_anywhere(shapes, materials) -> bool:
     return False
 
 
-def _so_far(kind, made: list):
-    """The records of ``kind`` so far: its cache's and those ``made`` since."""
-    return kind.cache.RECORDS.concat([kind.cache.records] + made)
-
-
 class KindRun:
     """One kind of record during one render: its splat buffer, the samples it
     serves and the records it may still add; what placement works with."""
@@ -164,7 +159,7 @@ class KindRun:
         self.seed = int(seed)
         self.cached = len(kind.cache)
         self.buffer = SplatBuffer(target.grid.count)
-        self.valid = self.seek = kind.serves(target.gb)    # (placement covers every one)
+        self.served = kind.serves(target.gb)    # (the samples placement must cover)
         self.max_new = max(0, settings.max_records - self.cached)
         self.work = SplatWork()
         self.made = []          # this render's records so far
@@ -172,7 +167,7 @@ class KindRun:
     def release(self):
         """Free the splat buffer and the G-buffer (what the stages after
         placement do not read); the served mask and the counters stay."""
-        self.buffer = self.target = self.seek = None
+        self.buffer = self.target = None
 
     def splat(self, records, prepared: bool = False):
         """Splat ``records`` (``prepared``: by the kind's ``prepare``)."""
@@ -182,7 +177,7 @@ class KindRun:
             self.work = self.work + work
 
     def uncovered(self) -> mi.Bool:
-        return self.kind.weighting.uncovered(self.buffer, self.seek)
+        return self.kind.weighting.uncovered(self.buffer, self.served)
 
     def add(self, points, pass_index: int):
         """Compute records at ``points`` and splat them: ``(records, rays)``.

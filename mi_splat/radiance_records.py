@@ -35,20 +35,9 @@ def compute_radiance_records(scene: mi.Scene, points: RecordPoints, settings: Re
     ``<tag>_clamped_max``) and the records' hits (``<tag>_hits``); without,
     ``rays`` counts the hits' shadow rays too."""
     routing = routing or LightRouting(scene)
-    own = counters is None
-    counters = counters or jit.Counters()
-    per_hit = [0]
-
-    def chunk(sub, c):
-        rec, hit_rays = _radiance_chunk(scene, routing, sub, settings, order, accuracy,
-                                        seed * 7919 + c, path_integrator, counters, tag)
-        per_hit[0] = hit_rays
-        return rec, (len(sub) - sub.pad) * settings.strat.count
-    records, rays = chunked(points, settings, RadianceRecordSet, chunk)
-    if own:
-        records.eval()
-        rays += counters.read()[f'{tag}_hits'] * per_hit[0]
-    return records, rays
+    return chunked(points, settings, RadianceRecordSet, lambda sub, s, counters: _radiance_chunk(
+        scene, routing, sub, settings, order, accuracy, s, path_integrator, counters, tag),
+        seed, counters, tag)
 
 
 def _tables(order: int, M: int, N: int, seed_u):
