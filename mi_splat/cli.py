@@ -10,6 +10,10 @@ import re
 import sys
 
 
+SCENE_HELP = ("a Mitsuba XML scene file, or an importable function 'package.module:function' "
+              "that returns the scene dict")
+
+
 def _parser():
     p = argparse.ArgumentParser(prog='python -m mi_splat',
                                 description='Radiance Cache Splatting for Mitsuba 3')
@@ -17,7 +21,7 @@ def _parser():
                    help='Mitsuba variant (a JIT RGB variant, default llvm_ad_rgb)')
     sub = p.add_subparsers(dest='command', required=True)
     r = sub.add_parser('render', help='render a scene with radiance_cache_splat')
-    r.add_argument('scene', help='Mitsuba XML scene file')
+    r.add_argument('scene', help=SCENE_HELP)
     r.add_argument('-o', '--output', required=True,
                    help='output EXR (a tonemapped PNG is written beside it)')
     r.add_argument('--spp', type=int, help='samples per pixel (default: the scene\'s sampler)')
@@ -33,7 +37,7 @@ def _parser():
                    help='samples per pixel of the reference for --compare')
 
     w = sub.add_parser('walkthrough', help='render a camera path progressively (Section 6.2)')
-    w.add_argument('scene', help='Mitsuba XML scene file')
+    w.add_argument('scene', help=SCENE_HELP)
     w.add_argument('--path', required=True, help='camera path (JSON: fps, fov, poses)')
     w.add_argument('-o', '--output', required=True,
                    help='video (.mp4 through ffmpeg; .gif, or .gif where ffmpeg is missing)')
@@ -48,6 +52,16 @@ def _parser():
                    help='spp of the path renders the flicker is compared with (0: skip)')
     w.add_argument('--reference-res', type=int, default=64,
                    help='resolution at which flicker is measured (divides the image size)')
+    w.add_argument('--frozen', action='store_true',
+                   help='build the cache once over the path\'s key frames (saved beside the '
+                        'video), then render every frame from it with no new record')
+    w.add_argument('--cluster', metavar='ADDRESS',
+                   help="with --frozen: the frames as tasks on a Dask cluster: 'local', "
+                        "'local:N' or 'tcp://host:port'")
+    w.add_argument('--frames-per-task', type=int, default=8, help='with --cluster (default 8)')
+    w.add_argument('--compare-sequential', action='store_true',
+                   help='with --frozen: also render the progressive walkthrough here and '
+                        'report its flicker beside the frozen cache\'s')
 
     c = sub.add_parser('check', help="a scene library through radiance_cache_splat and path at "
                        'equal time: contact sheets and an index page')
@@ -64,7 +78,7 @@ def _parser():
                         "'tcp://host:port'")
 
     ref = sub.add_parser('reference', help='render (or find) a cached converged path reference')
-    ref.add_argument('scene')
+    ref.add_argument('scene', help=SCENE_HELP)
     ref.add_argument('--res', type=int, required=True)
     ref.add_argument('--spp', type=int, default=2048)
     ref.add_argument('--max-depth', type=int, default=3)
@@ -75,7 +89,7 @@ def _parser():
 
     b = sub.add_parser('budget', help='split a render\'s error into measured parts (direct, '
                                       'records, edges, interpolation, reference)')
-    b.add_argument('scene')
+    b.add_argument('scene', help=SCENE_HELP)
     b.add_argument('--res', type=int, help='resolution, for scenes with a "res" parameter')
     b.add_argument('--spp', type=int, help='samples per pixel (default: the scene\'s sampler)')
     b.add_argument('--accuracy', type=float, help='accuracy a (default: the scene\'s)')
@@ -84,7 +98,7 @@ def _parser():
     b.add_argument('--json', action='store_true', help='print the budget as JSON')
 
     sw = sub.add_parser('sweep', help='speed against accuracy: splat and path, CSV and chart')
-    sw.add_argument('scene')
+    sw.add_argument('scene', help=SCENE_HELP)
     sw.add_argument('--res', type=int, default=256)
     sw.add_argument('--out', default='out/sweep', help='output folder')
     sw.add_argument('--accuracy', default='0.4,0.3,0.2,0.15,0.1')
@@ -97,6 +111,10 @@ def _parser():
                     help='also measure the error budget of every splat configuration')
     sw.add_argument('--no-first', action='store_true',
                     help='skip the first render of each configuration in a new process')
+    sw.add_argument('--cluster', metavar='ADDRESS',
+                    help="one task per grid point on a Dask cluster, each timing the splat "
+                         "and its worker's own path curve: 'local', 'local:N' or "
+                         "'tcp://host:port'")
     return p
 
 
@@ -230,15 +248,13 @@ def _check(args) -> int:
 
 
 def _reference(args) -> int:
-    import mitsuba as mi
-
+    from .io import write_exr
     from .reference import cached_reference
 
     img = cached_reference(args.scene, args.res, spp=args.spp, max_depth=args.max_depth,
                            cluster=args.cluster)
     if args.output:
-        pathlib.Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        mi.Bitmap(img).write(args.output)
+        write_exr(args.output, img)
     print(f'reference {args.scene} at {args.res}: {args.spp} spp, mean {img.mean():.5f}')
     return 0
 
@@ -264,6 +280,7 @@ def _budget(args) -> int:
 
 
 def _sweep(args) -> int:
+    from . import named
     from .evaluation import sweep
 
     config = sweep.SweepConfig(
@@ -273,9 +290,9 @@ def _sweep(args) -> int:
         emitter_samples=_numbers(args.emitter_samples, int),
         path_spp=_numbers(args.path_spp, int), reference_spp=args.ref_spp,
         budget=args.budget, first=not args.no_first)
-    result = sweep.run_sweep(args.scene, args.res, config)
+    result = sweep.run_sweep(args.scene, args.res, config, cluster=args.cluster)
     out = pathlib.Path(args.out)
-    stem = f'{pathlib.Path(args.scene).stem}_{args.res}'
+    stem = f'{named.stem(args.scene)}_{args.res}'
     sweep.write_csv(result, out / f'{stem}.csv')
     sweep.plot(result, out / f'{stem}.png', title=f'{stem}: error against time')
     sweep.plot(result, out / f'{stem}_flip.png', title=f'{stem}: FLIP against time',
@@ -290,11 +307,10 @@ def _scene_and_integrator(args, **overrides):
     the command line's overrides."""
     import mitsuba as mi
 
-    from . import settings
+    from . import named, settings
     from .integrator import RadianceCacheSplatIntegrator
 
-    params = {} if args.res is None else {'res': args.res}
-    scene = mi.load_file(args.scene, **params)
+    scene = named.load(args.scene, args.res)
     integrator = scene.integrator()
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if not isinstance(integrator, RadianceCacheSplatIntegrator) or overrides:
@@ -389,28 +405,45 @@ def _walkthrough(args) -> int:
     import csv
 
     from .io import to_srgb8, write_video
-    from .walkthrough import CameraPath, Walkthrough, downsample, flicker, path_flicker
+    from .walkthrough import CameraPath, Walkthrough, animation, downsample, flicker, \
+        path_flicker
 
     path = CameraPath.load(args.path)
+    if args.cluster and not args.frozen:
+        raise ValueError('walkthrough: --cluster renders a frozen cache\'s frames: add --frozen')
     scene, integrator = _scene_and_integrator(args, **_integrator_overrides(args))
-    walk = Walkthrough(scene, path, integrator, max_new_records=args.max_new_records,
-                       spp=args.spp)
     times = path.times(args.fps)
-    frames, rows, indirect = [], [], []
-    for i, frame in enumerate(walk.run(times, progress=True)):
-        frames.append(to_srgb8(frame.rgb))
-        indirect.append(frame.indirect)
+
+    def sequential():
+        walk = Walkthrough(scene, path, integrator, max_new_records=args.max_new_records,
+                           spp=args.spp)
+        return list(walk.run(times, progress=True))
+    report = {}
+    if args.frozen:
+        params = {'type': 'radiance_cache_splat', **integrator.parameters()}
+        anim = animation(args.scene, path, pathlib.Path(args.output).parent, res=args.res,
+                         integrator_params=params, spp=args.spp, times=times,
+                         frames_per_task=args.frames_per_task, cluster=args.cluster,
+                         scene=scene)
+        frames = anim.frames
+        report.update(key_frames=anim.key_frames, cache_records=anim.records,
+                      cache_s=anim.seconds['cache'], frames_s=anim.seconds['frames'])
+    else:
+        frames = sequential()
+    rows = []
+    for i, frame in enumerate(frames):
         st = frame.stats
         rows.append({'frame': i, 'time': st['time'], 'seconds': st['seconds'],
                      'new_records': st['new_records'], 'records': st['records'],
                      'covered': st['covered'],
                      **{f'{k}_s': v for k, v in st['stage_seconds'].items()}})
-    video = write_video(args.output, frames, args.fps or path.fps)
+    video = write_video(args.output, [to_srgb8(f.rgb) for f in frames], args.fps or path.fps)
     csv_path = pathlib.Path(args.csv) if args.csv else video.with_suffix('.csv')
     with open(csv_path, 'w', newline='') as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
+    indirect = [f.indirect for f in frames]
 
     # Temporal stability: frame-to-frame change of the indirect light
     size = args.reference_res
@@ -418,7 +451,11 @@ def _walkthrough(args) -> int:
     if w % size or h % (w // size):
         size = w          # not a divisor: measure at full resolution
     ours = flicker([downsample(f, size) for f in indirect])
-    report = {'frames': len(rows), 'flicker_splat': ours}
+    report.update(frames=len(rows), flicker_splat=ours)
+    if args.frozen and args.compare_sequential:
+        integrator.clear_cache()
+        report['flicker_sequential'] = flicker([downsample(f.indirect, size)
+                                                for f in sequential()])
     if args.reference_spp > 0:
         report['flicker_path'] = path_flicker(scene, path, times, args.reference_spp, size)
         report['flicker_ratio'] = ours / max(report['flicker_path'], 1e-30)

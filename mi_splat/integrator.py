@@ -16,7 +16,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import develop, gbuffer, jit, sensors, settings as params, splat
+from . import develop, gbuffer, jit, sensors, settings as params, splat, threads
 from .brdf import GlossyMaterials
 from .develop import to_film
 from .gbuffer import SampleGrid
@@ -244,7 +244,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         collecting = gc.isenabled()
         gc.disable()
         try:
-            with jit.Frame():
+            with threads.rendering(), jit.Frame():
                 log = jit.KernelLog().open()
                 try:
                     yield log

@@ -1,7 +1,10 @@
 """Reading EXR files channel by channel (the OpenEXR package: Mitsuba's
 ``Bitmap`` reads a multichannel EXR as one interleaved array, without its
-channel names in NumPy form), tonemapped PNG, video.  Multichannel EXRs are
-written by Mitsuba itself: ``film.bitmap().write(path)``."""
+channel names in NumPy form), reading and writing RGB EXR files (the same package:
+Mitsuba 3.9's ``Bitmap.write`` of an EXR never returns in a process whose
+Dr.Jit thread count was set to 1, as on a one-core cluster worker),
+tonemapped PNG, video.  Multichannel EXRs are written by Mitsuba itself:
+``film.bitmap().write(path)``."""
 
 from __future__ import annotations
 
@@ -16,6 +19,29 @@ def read_exr(path) -> dict:
 
     with OpenEXR.File(str(path), separate_channels=True) as f:
         return {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+
+
+def read_exr_rgb(path) -> np.ndarray:
+    """An RGB EXR file (as :func:`write_exr` or Mitsuba writes it) as an
+    (H, W, 3) float32 array."""
+    import OpenEXR
+
+    with OpenEXR.File(str(path)) as f:
+        channels = f.channels()
+        if 'RGB' not in channels:
+            raise ValueError(f'{path}: no R, G, B channels (found {sorted(channels)})')
+        return np.array(channels['RGB'].pixels, dtype=np.float32)
+
+
+def write_exr(path, rgb):
+    """Write an (H, W, 3) float image as a float32 RGB EXR (ZIP compressed)."""
+    import OpenEXR
+
+    pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
+    header = {'compression': OpenEXR.ZIP_COMPRESSION, 'type': OpenEXR.scanlineimage}
+    img = np.ascontiguousarray(np.asarray(rgb, dtype=np.float32)[..., :3])
+    with OpenEXR.File(header, {'RGB': img}) as f:
+        f.write(str(path))
 
 
 def _srgb8_bitmap(rgb):

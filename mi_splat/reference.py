@@ -21,97 +21,173 @@ import json
 import os
 import pathlib
 import re
+import time
 from dataclasses import dataclass
 
 import mitsuba as mi
 import numpy as np
 
+from . import named
+from .io import read_exr_rgb, write_exr
 from .progress import progress
 
 DEFAULT_DIR = pathlib.Path(os.environ.get(
     'MI_SPLAT_CACHE', pathlib.Path.home() / '.cache' / 'mi_splat')) / 'references'
 
 
-def load_scene(path, res: int | None = None, **params):
-    """Load a scene file, passing ``res`` (and any other XML ``<default>``
-    parameters) when given."""
-    args = {k: v for k, v in params.items() if v is not None}
-    if res is not None:
-        args['res'] = res
-    return mi.load_file(str(path), **args)
+def load_scene(name, res: int | None = None, **params):
+    """Load a scene named by file or by function (:func:`mi_splat.named.load`),
+    passing ``res`` (and any other ``<default>`` parameters) when given."""
+    return named.load(name, res, **params)
 
 
-PASS_SPP = 256      # samples per pixel of one pass (one task on a cluster)
+MAX_PASS_SPP = 256          # samples per pixel of one render call at most
+PASS_SAMPLES = 1 << 22      # samples of one render call at most (its wavefront's memory)
+CHUNK_SAMPLES = 1 << 24     # samples of one chunk of passes: one task on a cluster
 
 
-def passes(spp: int, seed: int, pass_spp: int = PASS_SPP) -> list:
+def pass_spp(pixels: int) -> int:
+    """Samples per pixel of one pass of an image of ``pixels``: the largest
+    power of two that keeps a pass within :data:`PASS_SAMPLES` samples and
+    :data:`MAX_PASS_SPP`."""
+    k = max(1, min(MAX_PASS_SPP, PASS_SAMPLES // max(1, pixels)))
+    return 1 << (k.bit_length() - 1)
+
+
+def passes(spp: int, seed: int, pass_spp: int = MAX_PASS_SPP) -> list:
     """The passes ``(spp, seed)`` of a ``path`` render of ``spp`` samples
-    per pixel: fixed by the spp and the seed alone (never by a cluster)."""
+    per pixel."""
     count = max(1, -(-spp // pass_spp))
     return [(min(pass_spp, spp - i * pass_spp) if spp > pass_spp else spp, seed * 100003 + i)
             for i in range(count)]
 
 
-def combine(images, plan) -> np.ndarray:
-    """The passes' images (float32, in ``plan``'s order) as the render's
-    mean, weighted by their spp, summed in float64 in that order."""
+def chunks(spp: int, seed: int, pixels: int) -> list:
+    """The passes of a render of ``spp`` samples per pixel over ``pixels``,
+    in runs of at most :data:`CHUNK_SAMPLES` samples (at least one pass):
+    fixed by the spp, the seed and the image size, never by a cluster (the
+    chunk size is chosen in ``docs/cluster.md``)."""
+    plan = passes(spp, seed, pass_spp(pixels))
+    per = max(1, CHUNK_SAMPLES // (pixels * plan[0][0]))
+    return [plan[i:i + per] for i in range(0, len(plan), per)]
+
+
+def film_pixels(scene) -> int:
+    w, h = scene.sensors()[0].film().crop_size()
+    return int(w) * int(h)
+
+
+def render_chunk(scene, integrator, chunk) -> np.ndarray:
+    """The sum ``sum(n * image)`` of the chunk's passes ``(n, seed)``, in
+    their order, in float64 (exact: a float32 image times an spp of at most
+    2^8 fits float64's mantissa)."""
     acc = None
-    for img, (n, _) in zip(images, plan):
-        img = np.asarray(img, dtype=np.float64) * n
-        acc = img if acc is None else acc + img
-    return (acc / sum(n for n, _ in plan)).astype(np.float32)
+    for n, seed in chunk:
+        img = np.array(mi.render(scene, integrator=integrator, spp=n, seed=seed), np.float64)
+        acc = img * n if acc is None else acc + img * n
+    return acc
 
 
-def render_path(scene, spp: int, max_depth: int = 3, pass_spp: int = PASS_SPP, seed: int = 0,
+def render_path(scene, spp: int, max_depth: int = 3, seed: int = 0,
                 show_progress: bool = False) -> np.ndarray:
-    """Average of ``path`` renders totalling ``spp`` samples per pixel."""
+    """Average of ``path`` renders totalling ``spp`` samples per pixel: its
+    chunks' sums (:func:`chunks`) added in their order, as on a cluster."""
     integrator = mi.load_dict({'type': 'path', 'max_depth': max_depth})
-    plan = passes(spp, seed, pass_spp)
-    images = (np.array(mi.render(scene, integrator=integrator, spp=n, seed=s), np.float32)
-              for n, s in progress(plan, desc='path reference', enabled=show_progress))
-    return combine(images, plan)
+    acc = None
+    for chunk in progress(chunks(spp, seed, film_pixels(scene)), desc='path reference',
+                          enabled=show_progress):
+        part = render_chunk(scene, integrator, chunk)
+        acc = part if acc is None else acc + part
+    return (acc / spp).astype(np.float32)
 
 
-_SCENES = {}        # (a worker's loaded scenes: one load per worker, not per task)
-
-
-def _render_pass(scene_file: str, res: int, max_depth: int, spp: int, seed: int,
-                 variant: str) -> np.ndarray:
-    """One pass of a reference, on a cluster worker."""
-    from .cluster import setup_worker
+def _render_chunk(scene_name: str, res: int, max_depth: int, chunk: list,
+                  variant: str) -> np.ndarray:
+    """One chunk of a reference, on a cluster worker."""
+    from .cluster import setup_worker, worker_scene
     setup_worker(variant)
-    key = (scene_file, res)
-    if key not in _SCENES:
-        _SCENES.clear()
-        _SCENES[key] = load_scene(scene_file, res)
     integrator = mi.load_dict({'type': 'path', 'max_depth': max_depth})
-    return np.array(mi.render(_SCENES[key], integrator=integrator, spp=spp, seed=seed),
-                    np.float32)
+    return render_chunk(worker_scene(scene_name, res), integrator, chunk)
 
 
-def _halves_on_cluster(c, scene_file, res: int, spp: int, max_depth: int, parts_dir,
+class _Fold:
+    """One half's chunk sums added in their order while they arrive in any
+    order, kept in ``folder`` so that a job cut short resumes: each chunk
+    as it arrives (``<half>_<i>.npy``), and every ``every`` seconds the
+    sum of the chunks in order so far (``fold_<half>_<next>.npy``, named by
+    ``fold_<half>.json``), which replaces the chunks it holds."""
+
+    def __init__(self, folder: pathlib.Path, half: int, count: int, every: float = 10.0):
+        self.folder, self.half, self.count, self.every = folder, half, count, every
+        self.state = folder / f'fold_{half}.json'
+        self.next, self.acc, self.file = 0, None, None
+        if self.state.exists():
+            saved = json.loads(self.state.read_text())
+            self.next, self.file = saved['next'], folder / saved['file']
+            self.acc = np.load(self.file)
+        for i in range(self.next):      # (folded before a job was cut short)
+            self._chunk(i).unlink(missing_ok=True)
+        self.folded, self.saved_at = [], time.monotonic()
+
+    def _chunk(self, i: int) -> pathlib.Path:
+        return self.folder / f'{self.half}_{i}.npy'
+
+    def todo(self) -> list:
+        return [i for i in range(self.next, self.count) if not self._chunk(i).exists()]
+
+    def add(self, i: int, part: np.ndarray):
+        _save(self._chunk(i), part)
+        while self.next < self.count and self._chunk(self.next).exists():
+            part = np.load(self._chunk(self.next))
+            self.acc = part if self.acc is None else self.acc + part
+            self.folded.append(self._chunk(self.next))
+            self.next += 1
+        if self.next == self.count or time.monotonic() - self.saved_at > self.every:
+            self.save()
+
+    def save(self):
+        if not self.folded:
+            return
+        file = self.folder / f'fold_{self.half}_{self.next}.npy'
+        _save(file, self.acc)
+        tmp = self.state.with_suffix('.tmp')
+        tmp.write_text(json.dumps({'next': self.next, 'file': file.name}))
+        os.replace(tmp, self.state)
+        for old in self.folded + ([self.file] if self.file else []):
+            old.unlink(missing_ok=True)
+        self.file, self.folded, self.saved_at = file, [], time.monotonic()
+
+    def files(self) -> list:
+        return [self.state] + ([self.file] if self.file else [])
+
+
+def _save(path: pathlib.Path, array):
+    tmp = path.with_suffix('.tmp.npy')
+    np.save(tmp, array)
+    os.replace(tmp, path)
+
+
+def _halves_on_cluster(c, scene_name: str, res: int, spp: int, max_depth: int, parts_dir,
                        show_progress: bool) -> tuple:
-    """``(halves, pass files)``: the two halves rendered pass by pass across the cluster ``c``: every
-    pass finished is kept in ``parts_dir`` (a job cut short loses only the
-    passes running), every pass found there is not rendered again, and the
-    passes are combined in their fixed order (the image is the in-process
-    one, bit for bit).  The kept passes are removed once both halves are
-    written."""
+    """``(halves, files kept)``: the two halves rendered chunk by chunk across
+    the cluster ``c``, added in their fixed order (the image is the
+    in-process one, bit for bit), kept in ``parts_dir`` as they arrive
+    (:class:`_Fold`: a job cut short loses only the chunks running, and
+    what is there is not rendered again); the files are to be removed once
+    both halves are written."""
     from .cluster import map_tasks
-    plans = [passes(max(1, spp // 2), 1 + h) for h in (0, 1)]
-    jobs = [(h, i, n, s) for h, plan in enumerate(plans) for i, (n, s) in enumerate(plan)]
+    scene = load_scene(scene_name, res)
+    pixels = film_pixels(scene)
+    del scene
+    plans = [chunks(max(1, spp // 2), 1 + h, pixels) for h in (0, 1)]
     parts_dir.mkdir(parents=True, exist_ok=True)
-    files = {(h, i): parts_dir / f'{h}_{i}.npy' for h, i, _, _ in jobs}
-    missing = [j for j in jobs if not files[j[:2]].exists()]
-    tasks = [(str(pathlib.Path(scene_file).resolve()), res, max_depth, n, s, mi.variant())
-             for _, _, n, s in missing]
-    for k, img in map_tasks(c, _render_pass, tasks, 'reference passes', show_progress):
-        path = files[missing[k][:2]]
-        tmp = path.with_suffix('.tmp.npy')
-        np.save(tmp, img)
-        os.replace(tmp, path)
-    return [combine([np.load(files[(h, i)]) for i in range(len(plan))], plan)
-            for h, plan in enumerate(plans)], list(files.values())
+    folds = [_Fold(parts_dir, h, len(plan)) for h, plan in enumerate(plans)]
+    jobs = [(h, i) for h, fold in enumerate(folds) for i in fold.todo()]
+    tasks = [(scene_name, res, max_depth, plans[h][i], mi.variant()) for h, i in jobs]
+    for k, part in map_tasks(c, _render_chunk, tasks, 'reference chunks', show_progress):
+        folds[jobs[k][0]].add(jobs[k][1], part)
+    return [(f.acc / max(1, spp // 2)).astype(np.float32) for f in folds], \
+        [p for f in folds for p in f.files()]
 
 
 def noise_relmse(a, b, eps: float = 1e-2) -> float:
@@ -145,6 +221,8 @@ def scene_text_key(scene_file) -> bytes:
     comments, without its ``<integrator>`` element, and without the
     ``<default>`` parameters only that element used (a path reference does
     not depend on the integrator the scene names, nor on its settings)."""
+    if named.is_function(scene_file):
+        return named.function_key(scene_file)
     text = pathlib.Path(scene_file).read_text()
     text = re.sub(r'<!--.*?-->', '', text, flags=re.S)
     text = re.sub(r'<integrator\b.*?(</integrator>|/>)', '', text, flags=re.S)
@@ -157,7 +235,8 @@ def scene_text_key(scene_file) -> bytes:
 
 def reference_key(scene_file, res: int, spp: int, max_depth: int) -> str:
     meta = json.dumps({'res': res, 'spp': spp, 'max_depth': max_depth,
-                       'mitsuba': mi.__version__, 'variant': mi.variant().split('_')[-1]})
+                       'mitsuba': mi.__version__, 'variant': mi.variant().split('_')[-1],
+                       'plan': 2})     # (2: passes sized by the image, in chunks)
     return hashlib.sha1(scene_text_key(scene_file) + meta.encode()).hexdigest()[:16]
 
 
@@ -169,12 +248,12 @@ def cached_halves(paths, render_half) -> list:
     for i, path in enumerate(paths):
         path = pathlib.Path(path)
         if path.exists():
-            halves.append(np.array(mi.Bitmap(str(path)), dtype=np.float32))
+            halves.append(read_exr_rgb(path))
             continue
         img = render_half(i)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix('.tmp.exr')
-        mi.Bitmap(np.ascontiguousarray(img)).write(str(tmp))
+        write_exr(tmp, img)
         os.replace(tmp, path)
         halves.append(img)
     return halves
@@ -186,18 +265,17 @@ def reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3, cache_d
     samples), rendered once and cached.  ``cluster`` (``'local'``,
     ``'local:N'``, ``'tcp://host:port'``: :mod:`mi_splat.cluster`) renders
     its passes across a Dask cluster; the image is the same, bit for bit."""
-    if not isinstance(scene_file, (str, os.PathLike)):
-        raise TypeError('reference: the scene must be named by its XML file (a scene object '
-                        'cannot travel to cluster workers, nor key the cache)')
+    named.travelling(scene_file, 'reference')       # (a name also keys the cache)
     cache_dir = pathlib.Path(cache_dir or DEFAULT_DIR)
-    stem = pathlib.Path(scene_file).stem
+    stem = named.stem(scene_file)
     base = f'{stem}_{res}_path{max_depth}_{spp}spp_' \
            f'{reference_key(scene_file, res, spp, max_depth)}'
     paths = [cache_dir / f'{base}_{h}.exr' for h in 'ab']
     if cluster is not None and not all(p.exists() for p in paths):
         from .cluster import client
         with client(cluster) as c:
-            halves, parts = _halves_on_cluster(c, scene_file, res, spp, max_depth,
+            halves, parts = _halves_on_cluster(c, named.travelling(scene_file, 'reference'),
+                                               res, spp, max_depth,
                                                cache_dir / 'passes' / base, show_progress)
         cached_halves(paths, lambda i: halves[i])
         for part in parts:

@@ -71,6 +71,13 @@ class CameraPath:
                 raise ValueError(f'CameraPath: pose {i}: origin, target and up are 3-vectors')
         return cls(poses, fps=float(d.get('fps', 10.0)), fov=d.get('fov'))
 
+    def to_dict(self) -> dict:
+        """The path as :meth:`from_dict` reads it (JSON, picklable)."""
+        d = {'fps': self.fps, 'poses': [
+            {'time': p.time, 'origin': p.origin.tolist(), 'target': p.target.tolist(),
+             'up': p.up.tolist()} for p in self.poses]}
+        return d if self.fov is None else {**d, 'fov': self.fov}
+
     @classmethod
     def load(cls, path) -> 'CameraPath':
         with open(path) as f:
@@ -179,6 +186,108 @@ class Walkthrough:
         times = self.path.times() if times is None else times
         for t in bar(times, desc='walkthrough', enabled=progress, total=len(times)):
             yield self.frame(t)
+
+
+# =============================================================================
+#        Animations: the cache built once, the frames rendered from it
+# =============================================================================
+
+@dataclass
+class Animation:
+    """Frames rendered from a frozen cache (:func:`animation`)."""
+    frames: list                # Frame per time, in order
+    key_frames: int             # poses the cache was built over
+    records: int                # irradiance and radiance records in the cache
+    cache_files: tuple          # the cache as saved (RecordCache / RadianceCache .npz)
+    seconds: dict               # 'cache' (built here), 'frames' (the frame tasks, wall)
+
+
+def build_cache(scene: mi.Scene, path: CameraPath, integrator, spp: int = 1, seed: int = 0,
+                sensor: int = 0) -> int:
+    """The records of every pose of ``path`` (its key frames), placed as a
+    full render of each places them (no record budget); the integrator's
+    caches keep them.  Returns the record count."""
+    sensor = scene.sensors()[sensor]
+    params = mi.traverse(sensor)
+    for pose in path.poses:
+        set_pose(sensor, path, pose.time, params)
+        integrator.render_layers(scene, sensor, seed=seed, spp=spp, names=('rgb',))
+    return len(integrator.cache) + len(integrator.radiance_cache)
+
+
+def _frames_task(scene_name: str, res, integrator_params: dict, cache_files, path: dict,
+                 times, spp: int, seed: int, variant: str) -> list:
+    """Frames at ``times`` from the saved cache, no record added: in this
+    process or on a cluster worker."""
+    from .cluster import setup_worker, worker_scene
+    from .records import RadianceCache, RecordCache
+    setup_worker(variant)
+    scene = worker_scene(scene_name, res)
+    integrator = mi.load_dict(integrator_params)
+    integrator.use_cache(scene, RecordCache.load(cache_files[0]),
+                         RadianceCache.load(cache_files[1]))
+    walk = Walkthrough(scene, CameraPath.from_dict(path), integrator, max_new_records=0,
+                       spp=spp, seed=seed)
+    return list(walk.run(times))
+
+
+def animation(scene_name, path: CameraPath, out_dir, res: int | None = None,
+              integrator_params: dict | None = None, spp: int = 1, seed: int = 0,
+              times=None, frames_per_task: int = 8, cluster: str | None = None,
+              show_progress: bool = True, scene: mi.Scene | None = None) -> Animation:
+    """A camera path rendered from one frozen cache: the cache is built here
+    over the path's key frames (:func:`build_cache`), saved into ``out_dir``
+    in the project's cache format (``.npz``: a shared file system on a
+    cluster), and every frame is rendered from it with no new record, in
+    this process or, chunks of ``frames_per_task`` frames a task, across
+    ``cluster`` (:mod:`mi_splat.cluster`).  A frame does not depend on the
+    frames before it, so it is the same on any worker (to the rounding of
+    the splat's atomic sums).  ``integrator_params``: a
+    ``radiance_cache_splat`` dict (default: the scene's own integrator's
+    parameters).  The scene is named by file or function
+    (:mod:`mi_splat.named`); ``scene``: the scene that name loads, where the
+    caller has it loaded already (it builds the cache, and serves the frames
+    rendered in this process)."""
+    import pathlib
+
+    from . import named
+    from .cluster import client, map_tasks, worker_scene
+    from .reference import load_scene
+    name = named.travelling(scene_name, 'animation')
+    if int(frames_per_task) < 1:
+        raise ValueError(f'animation: frames_per_task must be >= 1, got {frames_per_task}')
+    times = [float(t) for t in (path.times() if times is None else times)]
+    scene = scene if scene is not None else load_scene(name, res)
+    if integrator_params is None:
+        own = scene.integrator()
+        if not hasattr(own, 'parameters'):
+            raise TypeError('animation: the scene names no radiance_cache_splat integrator '
+                            '(give integrator_params)')
+        integrator_params = {'type': 'radiance_cache_splat', **own.parameters()}
+    integrator = mi.load_dict(integrator_params)
+    t0 = time.perf_counter()
+    key_frames = len(path.poses)
+    records = build_cache(scene, path, integrator, spp, seed)
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = (str((out / 'irradiance_records.npz').resolve()),
+             str((out / 'radiance_records.npz').resolve()))
+    integrator.cache.save(files[0])
+    integrator.radiance_cache.save(files[1])
+    built = time.perf_counter() - t0
+    if cluster is None:
+        worker_scene(name, res, scene)      # (the frames here render this scene)
+    del scene, integrator
+    chunks = [times[i:i + frames_per_task] for i in range(0, len(times), frames_per_task)]
+    tasks = [(name, res, integrator_params, files, path.to_dict(), chunk, spp, seed,
+              mi.variant()) for chunk in chunks]
+    frames = [None] * len(chunks)
+    t0 = time.perf_counter()
+    with client(cluster) as c:
+        for i, part in map_tasks(c, _frames_task, tasks, 'frames', show_progress):
+            frames[i] = part
+    return Animation([f for part in frames for f in part], key_frames, records, files,
+                     {'cache': built, 'frames': time.perf_counter() - t0})
 
 
 def flicker(frames: list) -> float:

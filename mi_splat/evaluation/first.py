@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import json
 import os
-import pathlib
 import subprocess
 import sys
 import tempfile
+
+from .. import named
 
 _SCRIPT = r'''
 import json, sys, time
@@ -60,7 +61,7 @@ def first_render(scene_file, res: int, spp: int, params: dict | None = None,
         env['HOME'] = tmp.name          # Dr.Jit's kernel cache: $HOME/.drjit
     try:
         out = subprocess.run(
-            [sys.executable, '-c', _SCRIPT, variant, str(pathlib.Path(scene_file).resolve()),
+            [sys.executable, '-c', _SCRIPT, variant, named.travelling(scene_file, 'first_render'),
              str(res), str(spp), json.dumps(params or {})],
             env=env, capture_output=True, text=True, timeout=timeout)
     finally:

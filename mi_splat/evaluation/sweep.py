@@ -21,11 +21,14 @@ from __future__ import annotations
 import csv
 import itertools
 import pathlib
+import uuid
 from dataclasses import dataclass, field
 
 import mitsuba as mi
 import numpy as np
 
+from .. import named
+from ..cluster import client, map_tasks, setup_worker, where, worker_scene
 from ..progress import progress
 from ..reference import load_scene, reference
 from . import denoise
@@ -37,7 +40,7 @@ DENOISED = 'path+oidn'
 BUDGET_PARTS = ('direct', 'records', 'edges', 'interpolation')
 FIELDS = ('method', 'accuracy', 'hemisphere_samples', 'spp', 'emitter_samples', 'seconds',
           'compile_seconds', 'first_seconds', 'relmse', 'reference_noise', 'relmse_net', 'flip',
-          'records', 'rays') + tuple(f'budget_{p}' for p in BUDGET_PARTS)
+          'records', 'rays', 'worker') + tuple(f'budget_{p}' for p in BUDGET_PARTS)
 
 
 @dataclass
@@ -59,18 +62,24 @@ class SweepResult:
     reference: np.ndarray | None = None
     images: dict = field(default_factory=dict)   # (method, key) -> image
 
-    def path_curve(self, method: str = 'path'):
-        return [(r['seconds'], r['relmse_net']) for r in self.rows if r['method'] == method]
+    def path_curve(self, method: str = 'path', worker: str | None = None):
+        """``(seconds, relMSE less the noise)`` of ``method``'s rows, timed
+        on ``worker`` (default: wherever the first were)."""
+        rows = [r for r in self.rows if r['method'] == method]
+        worker = worker or (rows[0].get('worker') if rows else None)
+        return [(r['seconds'], r['relmse_net']) for r in rows if r.get('worker') == worker]
 
     def speedups(self):
         """Per splat row: seconds ``path`` needs for the same relMSE (less the
-        reference's noise), and the ratio; the same against ``path`` + OIDN
-        where the sweep has it (``oidn_seconds``, ``speedup_oidn``)."""
-        curve, denoised = self.path_curve(), self.path_curve(DENOISED)
+        reference's noise) on the row's own worker, and the ratio; the same
+        against ``path`` + OIDN where the sweep has it (``oidn_seconds``,
+        ``speedup_oidn``)."""
         out = []
         for r in self.rows:
             if r['method'] != 'radiance_cache_splat':
                 continue
+            curve = self.path_curve('path', r.get('worker'))
+            denoised = self.path_curve(DENOISED, r.get('worker'))
             t = equal_error_time(curve, r['relmse_net'])
             row = {**r, 'path_seconds': t, 'speedup': t / r['seconds']}
             if denoised:
@@ -80,73 +89,114 @@ class SweepResult:
         return out
 
 
-def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
-              show_progress: bool = True, keep_images: bool = False,
-              cache_dir=None) -> SweepResult:
-    """Render ``scene_file`` at ``res`` with every configuration of ``config``;
-    ``cache_dir`` is where the reference is cached (default: see
-    :mod:`mi_splat.reference`)."""
-    scene_file = pathlib.Path(scene_file)
-    pair = reference(scene_file, res, spp=config.reference_spp, cache_dir=cache_dir,
-                     show_progress=show_progress)
-    ref, noise = pair.image, pair.noise()
-    scene = load_scene(scene_file, res)
-    result = SweepResult(reference=ref)
+_WORKER = {}        # (a worker's reference and baseline curves: read and timed once per sweep)
 
-    splat_configs = list(itertools.product(config.hemisphere_samples, config.splat_spp,
-                                           config.emitter_samples, config.accuracies))
-    jobs = [('radiance_cache_splat', c) for c in splat_configs] + \
-           [('path', spp) for spp in config.path_spp]
+
+def _baselines(scene, ref, noise, config: SweepConfig, keep_images: bool) -> list:
+    """``path`` (and ``path`` + OIDN) at every ``config.path_spp``, timed
+    warm here, scored against ``ref``; rows (with their images where kept)."""
+    jobs = [('path', spp) for spp in config.path_spp]
     if config.denoised and denoise.available():
         jobs += [(DENOISED, spp) for spp in config.path_spp]
     path = mi.load_dict({'type': 'path', 'max_depth': 3})
     baselines = {'path': lambda spp, seed: timed_render(scene, path, spp, seed),
                  DENOISED: lambda spp, seed: denoise.path_denoised(scene, spp, seed=seed)}
-    compiled = {}           # per baseline: its compile seconds
-    for method, c in progress(jobs, desc=f'sweep {scene_file.stem}', enabled=show_progress):
-        if method in baselines:
-            spp, render = c, baselines[method]
-            if method not in compiled:  # one kernel serves every spp: compile it once
-                _, cold = render(1, 0)
-                compiled[method] = max(0.0, cold - render(1, 0)[1])
-            img, secs = render(spp, 2)
-            cold = secs + compiled[method]
-            row = dict(method=method, accuracy='', hemisphere_samples='', spp=spp,
-                       emitter_samples='', records='', rays='')
-            key = spp
-        else:
-            hs, spp, es, a = c
-            params = {'type': 'radiance_cache_splat', 'accuracy': a,
-                      'hemisphere_samples': hs, 'emitter_samples': es}
-            integrator = mi.load_dict(params)
-            _, cold = timed_render(scene, integrator, spp, seed=1)
-            integrator.clear_cache()
-            img, secs = timed_render(scene, integrator, spp, seed=2)
-            st = integrator.stats
-            row = dict(method='radiance_cache_splat', accuracy=a, hemisphere_samples=hs,
-                       spp=spp, emitter_samples=es, records=st['records'], rays=st['rays'])
-            row['params'] = params
-            key = (hs, spp, es, a)
-        err = relmse(img, ref)
-        row.update(seconds=secs, compile_seconds=max(0.0, cold - secs), relmse=err,
-                   reference_noise=noise, relmse_net=max(err - noise, 0.05 * noise),
-                   flip=flip(img, ref))
-        result.rows.append(row)
-        if keep_images:
-            result.images[(method, key)] = img
+    compiled, rows = {}, []     # (per baseline: its compile seconds)
+    for method, spp in jobs:
+        render = baselines[method]
+        if method not in compiled:  # one kernel serves every spp: compile it once
+            _, cold = render(1, 0)
+            compiled[method] = max(0.0, cold - render(1, 0)[1])
+        img, secs = render(spp, 2)
+        row = dict(method=method, accuracy='', hemisphere_samples='', spp=spp,
+                   emitter_samples='', records='', rays='')
+        rows.append((_scored(row, img, secs, secs + compiled[method], ref, noise),
+                     img if keep_images else None))
+    return rows
+
+
+def _scored(row: dict, img, secs: float, cold: float, ref, noise: float) -> dict:
+    err = relmse(img, ref)
+    row.update(seconds=secs, compile_seconds=max(0.0, cold - secs), relmse=err,
+               reference_noise=noise, relmse_net=max(err - noise, 0.05 * noise),
+               flip=flip(img, ref), worker=where())
+    return row
+
+
+def _point(job: str, scene_name: str, res: int, point: tuple, config: SweepConfig, cache_dir,
+           keep_images: bool, variant: str) -> tuple:
+    """One grid point, in this process or on a cluster worker: the splat at
+    ``point`` timed (cold, then warm) and scored; and, the first time this
+    process runs a point of the sweep, its own ``path`` (and ``path`` +
+    OIDN) curve, so that every speedup is a ratio measured on one machine
+    (``job`` names the sweep).  Returns ``(splat row, image or None, baseline rows or [])``."""
+    setup_worker(variant)
+    key = job
+    fresh = _WORKER.get('key') != key
+    if fresh:
+        pair = reference(scene_name, res, spp=config.reference_spp, cache_dir=cache_dir,
+                         show_progress=False)
+        _WORKER.update(key=key, ref=pair.image, noise=pair.noise())
+    scene, ref, noise = worker_scene(scene_name, res), _WORKER['ref'], _WORKER['noise']
+    baselines = _baselines(scene, ref, noise, config, keep_images) if fresh else []
+    hs, spp, es, a = point
+    params = {'type': 'radiance_cache_splat', 'accuracy': a, 'hemisphere_samples': hs,
+              'emitter_samples': es}
+    integrator = mi.load_dict(params)
+    _, cold = timed_render(scene, integrator, spp, seed=1)
+    integrator.clear_cache()
+    img, secs = timed_render(scene, integrator, spp, seed=2)
+    st = integrator.stats
+    row = dict(method='radiance_cache_splat', accuracy=a, hemisphere_samples=hs, spp=spp,
+               emitter_samples=es, records=st['records'], rays=st['rays'], params=params)
+    return _scored(row, img, secs, cold, ref, noise), img if keep_images else None, baselines
+
+
+def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
+              show_progress: bool = True, keep_images: bool = False,
+              cache_dir=None, cluster: str | None = None) -> SweepResult:
+    """Render ``scene_file`` (a file or ``'module:function'``:
+    :mod:`mi_splat.named`) at ``res`` with every configuration of
+    ``config``; ``cache_dir`` is where the reference is cached (default: see
+    :mod:`mi_splat.reference`).  ``cluster`` (:mod:`mi_splat.cluster`): the
+    reference's passes and one task per grid point across a Dask cluster;
+    each worker times its own ``path`` curve, against which its points'
+    speedups are measured (column ``worker``); the first renders and
+    budgets run in this process, after the tasks."""
+    name = named.travelling(scene_file, 'sweep')
+    pair = reference(name, res, spp=config.reference_spp, cache_dir=cache_dir,
+                     show_progress=show_progress, cluster=cluster)
+    result = SweepResult(reference=pair.image)
+    points = list(itertools.product(config.hemisphere_samples, config.splat_spp,
+                                    config.emitter_samples, config.accuracies))
+    job = uuid.uuid4().hex
+    tasks = [(job, name, res, p, config, cache_dir, keep_images, mi.variant()) for p in points]
+    splat_rows, baseline_rows = [None] * len(points), []
+    with client(cluster) as c:
+        for i, (row, img, baselines) in map_tasks(c, _point, tasks,
+                                                  f'sweep {named.stem(name)}', show_progress):
+            splat_rows[i] = row
+            if keep_images:
+                result.images[('radiance_cache_splat', points[i])] = img
+            for b, b_img in baselines:
+                baseline_rows.append(b)
+                if keep_images and b['worker'] == baseline_rows[0]['worker']:
+                    result.images[(b['method'], b['spp'])] = b_img
+    _WORKER.clear()             # (a later sweep in this process times its own curve)
+    result.rows = splat_rows + baseline_rows
     if config.first:
         # (after the timed renders: the processes compete for the cores)
         from .first import first_render
         for row in progress(result.rows, desc='first renders', enabled=show_progress):
             params = row.get('params')
-            first_render(scene_file, res, row['spp'], params)          # (its kernels on disk)
-            row['first_seconds'] = first_render(scene_file, res, row['spp'], params)['seconds']
+            first_render(name, res, row['spp'], params)          # (its kernels on disk)
+            row['first_seconds'] = first_render(name, res, row['spp'], params)['seconds']
     if config.budget:
         # After all timed renders: a budget's rich records and supersampled
         # renders leave memory and caches that slowed the next timed render
         # by up to 2x when interleaved
         from .budget import measure
-        splat_rows = [r for r in result.rows if r['method'] == 'radiance_cache_splat']
+        scene = load_scene(name, res)
         for row in progress(splat_rows, desc='budgets', enabled=show_progress):
             parts = measure(scene, row['params'], pair, row['spp'], seed=2).parts
             row.update({f'budget_{p}': parts[p] for p in BUDGET_PARTS})
@@ -172,13 +222,14 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 5))
-    path_rows = sorted((r for r in result.rows if r['method'] == 'path'),
-                       key=lambda r: r['seconds'])
+    worker = next((r.get('worker') for r in result.rows if r['method'] == 'path'), None)
+    path_rows = sorted((r for r in result.rows if r['method'] == 'path'
+                        and r.get('worker') == worker), key=lambda r: r['seconds'])
     metric = 'relmse_net' if metric == 'relmse' else metric
     ax.plot([r['seconds'] for r in path_rows], [r[metric] for r in path_rows], 'k-o',
             label='path (max_depth=3), spp ' + ','.join(str(r['spp']) for r in path_rows))
-    denoised = sorted((r for r in result.rows if r['method'] == DENOISED),
-                      key=lambda r: r['seconds'])
+    denoised = sorted((r for r in result.rows if r['method'] == DENOISED
+                       and r.get('worker') == worker), key=lambda r: r['seconds'])
     if denoised:
         ax.plot([r['seconds'] for r in denoised], [r[metric] for r in denoised], 'k--^',
                 mfc='none', label='path + OIDN (albedo, normal guides; denoiser timed)')
