@@ -27,6 +27,7 @@ import os
 import sys
 
 THREADS = 'MI_SPLAT_THREADS'
+CONNECT_TIMEOUT = 10.0      # seconds to reach a scheduler before a job gives up
 
 
 def _parse(address: str):
@@ -98,10 +99,12 @@ def _dashboard() -> str | None:
 
 
 @contextlib.contextmanager
-def client(address: str | None, timeout: float = 10.0):
+def client(address: str | None, timeout: float | None = None):
     """A Dask ``Client`` for ``address`` while the block runs (``None``: no
     cluster, the job runs in this process).  A scheduler that cannot be
-    reached is a ``ConnectionError`` within ``timeout`` seconds."""
+    reached is a ``ConnectionError`` within ``timeout`` seconds (default
+    :data:`CONNECT_TIMEOUT`)."""
+    timeout = CONNECT_TIMEOUT if timeout is None else timeout
     if address is None:
         yield None
         return

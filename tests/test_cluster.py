@@ -17,7 +17,7 @@ from conftest import SCENES
 
 pytest.importorskip('distributed', reason="Dask's distributed (the cluster extra) is absent")
 
-from distributed import Client, LocalCluster  # noqa: E402
+from distributed import LocalCluster  # noqa: E402
 
 from mi_splat import cluster, reference as refmod  # noqa: E402
 
@@ -50,9 +50,11 @@ def test_a_worker_killed_mid_job_changes_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr(refmod, 'CHUNK_SAMPLES', res * res * 256)   # (8 chunks a half)
     local = _halves(tmp_path / 'here', res, spp)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as lc, Client(lc) as c:
+                      dashboard_address=None) as lc:
+        def worker_pids():
+            return {n.process.pid for n in lc.workers.values() if n.process}
         parts = tmp_path / 'cluster' / 'passes'
-        pids = c.run(os.getpid)
+        pids = dict(enumerate(sorted(worker_pids())))
         killed = []
 
         def kill_one():
@@ -66,9 +68,9 @@ def test_a_worker_killed_mid_job_changes_nothing(tmp_path, monkeypatch):
         t.start()
         far = _halves(tmp_path / 'cluster', res, spp, cluster=lc.scheduler_address)
         t.join(timeout=90)
-        after = c.run(os.getpid)
+        after = worker_pids()
     assert killed and killed[0] < 16                    # (killed with chunks still to run)
-    assert sorted(pids.values())[0] not in after.values()
+    assert sorted(pids.values())[0] not in after
     for a, b in zip(local, far):
         assert a.tobytes() == b.tobytes()
 
@@ -126,12 +128,30 @@ def test_workers_get_the_cores_split_between_them():
         assert not set(got[0][1]) & set(got[1][1])
 
 
-def test_unreachable_scheduler_is_a_clear_error_in_seconds():
+def test_unreachable_scheduler_is_a_clear_error_in_seconds(tmp_path, monkeypatch):
+    """A reference job aimed at a scheduler that is not there: the error
+    within seconds, and nothing written into the reference cache."""
+    monkeypatch.setattr(cluster, 'CONNECT_TIMEOUT', 2.0)
     t = time.perf_counter()
     with pytest.raises(ConnectionError, match='cannot reach the Dask scheduler'):
-        with cluster.client('tcp://127.0.0.1:1', timeout=2):
-            pass
+        refmod.reference(SCENE, 16, spp=64, cache_dir=tmp_path / 'refs', show_progress=False,
+                         cluster='tcp://127.0.0.1:1')
     assert time.perf_counter() - t < 10
+    assert not (tmp_path / 'refs').exists() or not any((tmp_path / 'refs').rglob('*'))
+
+
+def test_reference_cli_writes_the_same_file_on_a_cluster(tmp_path, monkeypatch):
+    """``python -m mi_splat reference SCENE --res R --spp N --cluster local:2
+    -o ref.exr`` writes the file the same command writes without a cluster,
+    byte for byte."""
+    from mi_splat.cli import main
+    files = []
+    for i, extra in enumerate(([], ['--cluster', 'local:2'])):
+        monkeypatch.setattr(refmod, 'DEFAULT_DIR', tmp_path / f'cache{i}' / 'references')
+        files.append(tmp_path / f'ref{i}.exr')
+        assert main(['reference', str(SCENE), '--res', '32', '--spp', '512',
+                     '-o', str(files[-1])] + extra) == 0
+    assert files[0].read_bytes() == files[1].read_bytes()
 
 
 def test_scene_objects_cannot_travel():
