@@ -98,6 +98,18 @@ def _dashboard() -> str | None:
     return '127.0.0.1:0'
 
 
+def _warn_many_threads(c):
+    """Workers that run several tasks at once share their cores between
+    renders that are timed and sized for all of them: say so."""
+    many = {a: w.get('nthreads', 1) for a, w in c.scheduler_info().get('workers', {}).items()
+            if w.get('nthreads', 1) > 1}
+    if many:
+        print(f'cluster: {len(many)} worker(s) run several tasks at once (e.g. '
+              f'{next(iter(many))}: {next(iter(many.values()))} threads); start workers with '
+              "'dask worker --nthreads 1' (one task at a time, Dr.Jit on all its cores)",
+              file=sys.stderr)
+
+
 @contextlib.contextmanager
 def client(address: str | None, timeout: float | None = None):
     """A Dask ``Client`` for ``address`` while the block runs (``None``: no
@@ -130,6 +142,7 @@ def client(address: str | None, timeout: float | None = None):
                 raise ConnectionError(f'cluster: cannot reach the Dask scheduler at {arg} '
                                       f'within {timeout:g} s ({e})') from None
             stack.callback(c.close)
+            _warn_many_threads(c)
         c.register_plugin(_worker_plugin(per_worker))
         link = getattr(c, 'dashboard_link', None)
         if link:

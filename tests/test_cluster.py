@@ -253,3 +253,13 @@ def test_walkthrough_cli_frozen_on_a_cluster(tmp_path, capsys):
     assert report['cache_records'] > 0 and report['records'] == report['cache_records']
     assert np.isfinite(report['flicker_splat']) and np.isfinite(report['flicker_sequential'])
     assert (tmp_path / 'irradiance_records.npz').exists()
+
+
+def test_workers_with_several_threads_are_named(capsys):
+    """A scheduler whose workers run several tasks at once: the job says so
+    (one task at a time is what the jobs' timings and sizes assume)."""
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
+                      dashboard_address=None) as lc:
+        with cluster.client(lc.scheduler_address):
+            pass
+    assert 'run several tasks at once' in capsys.readouterr().err
