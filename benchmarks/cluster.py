@@ -11,7 +11,8 @@
    start and scene loads included.
 2. The measured inputs of the model, in one ``local:2`` job under Dask's
    ``performance_report`` (``benchmarks/results/cluster_report.html``):
-   each pass's compute time and result bytes from the task stream; the
+   each chunk's compute time from the task stream and the bytes its result
+   moves (its serialized size; the scheduler's own count beside it); the
    scheduler's cost per task (2,000 tasks that do nothing); on one worker,
    a pass's fixed cost (passes of 1 to 16 spp fitted by a line), the cost
    per sample (a 64-spp pass), and a worker's start (scene load, first
@@ -133,7 +134,18 @@ def inputs(perf_report: pathlib.Path) -> dict:
                                 'max': max(comp), 'min': min(comp),
                                 'spp': reference.chunks(1024, 1, RES * RES)[0][0][0] * len(
                                     reference.chunks(1024, 1, RES * RES)[0])}
-        out['chunk_bytes'] = RES * RES * 3 * 8      # (a float64 sum)
+        # the bytes a chunk's result moves, as the scheduler counts them
+        scene = reference.load_scene(str(SCENE), RES)
+        one = reference.chunks(1024, 1, reference.film_pixels(scene))[0][:1]
+        del scene
+        held = [c.submit(reference._render_chunk, str(SCENE), RES, 3, one, mi.variant(),
+                         pure=False) for _ in range(2)]
+        from distributed.protocol import serialize_bytes
+        results = c.gather(held)
+        out['chunk_bytes'] = statistics.median(len(serialize_bytes(r)) for r in results)
+        out['chunk_bytes_scheduler'] = statistics.median(     # (its memory accounting)
+            c.nbytes([f.key for f in held]).values())
+        del held, results
         # the scheduler's cost per task: many tasks that do nothing
         t = time.perf_counter()
         futures = c.map(_noop, range(2000), pure=False)
@@ -163,7 +175,7 @@ def model(m: dict, res: int = 1000, spp: int = 16384, workers=(8, 64, 512),
     per_sample = m['per_sample']                 # (one core)
     fixed = m['fixed_per_pass']                  # (launches and Python: not per pixel)
     passes = reference.pass_spp(px)
-    chunk_bytes = px * 3 * 8                     # (a float64 sum)
+    chunk_bytes = m['chunk_bytes'] * px / (RES * RES)     # (measured, per pixel)
     ideal = {W: spp * px * per_sample / W for W in workers}
     out = {'pass_spp': passes, 'rule_chunk_spp': reference.CHUNK_SAMPLES // px}
     for W in workers:
@@ -317,6 +329,9 @@ def main():
             json.dumps(out, indent=1, default=str))
         return
     results = {'spp': args.spp, 'res': RES}
+    if args.skip_throughput and pathlib.Path(args.json).exists():
+        old = json.loads(pathlib.Path(args.json).read_text())
+        results.update({k: old[k] for k in ('throughput', 'two_over_one') if k in old})
     if not args.skip_throughput:
         results['throughput'] = rows = throughput(args.spp, args.repeats)
         one = next(r for r in rows if r['config'] == 'one-core worker')

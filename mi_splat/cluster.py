@@ -81,7 +81,8 @@ def _worker_plugin(per_worker: int | None):
 
         def setup(self, worker):
             from . import threads
-            if per_worker is not None and isinstance(worker.name, int):
+            if per_worker is not None and isinstance(worker.name, int) \
+                    and hasattr(os, 'sched_setaffinity'):      # (Linux)
                 everything = sorted(os.sched_getaffinity(0))
                 first = (worker.name * per_worker) % len(everything)
                 pin(everything[first:first + per_worker])
