@@ -26,9 +26,9 @@
    5%, and the project's rule (:func:`mi_splat.reference.chunks`).  The
    chart goes to ``docs/charts/cluster_scaling.png``.
 
-``--part sweep``: the sweep of the Cornell box at 128^2 in this process, in
-a process on one core, and on ``local:2``, in turn, ``--repeats`` times
-each (its relMSE column and speedups).  ``--part animation``: Sponza's walkthrough at 128^2,
+``--part sweep``: the sweep of the Cornell box at 128^2 in this process, on
+``local:1``, in a process on one core, and on ``local:2``, in turn,
+``--repeats`` times each (its relMSE column and speedups).  ``--part animation``: Sponza's walkthrough at 128^2,
 sequential (100 new records a frame) against a frozen cache built over its
 key frames, its frames rendered here and on ``local:2``.
 """
@@ -237,13 +237,15 @@ def _sweep_once(where: str | None) -> dict:
 
 
 def sweep_compare(repeats: int) -> dict:
-    """The sweep in this process (2 cores), in a process on one core (under
-    ``taskset -c 0``, the shape of each worker) and on ``local:2`` (two
-    one-core workers), in turn, ``repeats`` times each: its relMSE column,
-    and its speedups against the in-process ones' run-to-run spread."""
+    """The sweep in this process (2 cores), on ``local:1`` (one worker with
+    both cores), in a process on one core (under ``taskset -c 0``, the
+    shape of each ``local:2`` worker) and on ``local:2`` (two one-core
+    workers), in turn, ``repeats`` times each: its relMSE column, and its
+    speedups against the run-to-run spread of a process of the workers'
+    shape."""
     out = {'runs': []}
     for _ in range(repeats):
-        for where in (None, 'one core', 'local:2'):
+        for where in (None, 'local:1', 'one core', 'local:2'):
             if where == 'one core':
                 done = subprocess.run(['taskset', '-c', '0', sys.executable, __file__, '--part',
                                        'sweep-once'], capture_output=True, text=True, check=True,
