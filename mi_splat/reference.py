@@ -167,18 +167,17 @@ def _save(path: pathlib.Path, array):
     os.replace(tmp, path)
 
 
-def _halves_on_cluster(c, scene_name: str, res: int, spp: int, max_depth: int, parts_dir,
-                       show_progress: bool) -> tuple:
-    """``(halves, files kept)``: the two halves rendered chunk by chunk across
-    the cluster ``c``, added in their fixed order (the image is the
-    in-process one, bit for bit), kept in ``parts_dir`` as they arrive
-    (:class:`_Fold`: a job cut short loses only the chunks running, and
-    what is there is not rendered again); the files are to be removed once
-    both halves are written."""
-    from .cluster import map_tasks
-    scene = load_scene(scene_name, res)
-    pixels = film_pixels(scene)
-    del scene
+def _halves_in_chunks(c, scene_name: str, res: int, spp: int, max_depth: int, parts_dir,
+                      show_progress: bool) -> tuple:
+    """``(halves, files kept)``: the two halves rendered chunk by chunk, in
+    this process (``c`` is None) or across the cluster ``c``, added in their
+    fixed order (the image is the same bit for bit either way), kept in
+    ``parts_dir`` as they arrive (:class:`_Fold`: a job cut short loses only
+    the chunks running, and what is there is not rendered again); the files
+    are to be removed once both halves are written."""
+    from .cluster import map_tasks, worker_scene
+    pixels = film_pixels(worker_scene(scene_name, res) if c is None
+                         else load_scene(scene_name, res))
     plans = [chunks(max(1, spp // 2), 1 + h, pixels) for h in (0, 1)]
     parts_dir.mkdir(parents=True, exist_ok=True)
     folds = [_Fold(parts_dir, h, len(plan)) for h, plan in enumerate(plans)]
@@ -262,34 +261,27 @@ def cached_halves(paths, render_half) -> list:
 def reference(scene_file, res: int, spp: int = 4096, max_depth: int = 3, cache_dir=None,
               show_progress: bool = True, cluster: str | None = None) -> Reference:
     """The reference of ``scene_file`` at ``res`` (two halves of ``spp / 2``
-    samples), rendered once and cached.  ``cluster`` (``'local'``,
-    ``'local:N'``, ``'tcp://host:port'``: :mod:`mi_splat.cluster`) renders
-    its passes across a Dask cluster; the image is the same, bit for bit."""
-    named.travelling(scene_file, 'reference')       # (a name also keys the cache)
+    samples), rendered once and cached, chunk by chunk (:func:`chunks`; a
+    job cut short resumes from the chunks on disk).  ``cluster``
+    (``'local'``, ``'local:N'``, ``'tcp://host:port'``:
+    :mod:`mi_splat.cluster`) renders its chunks across a Dask cluster; the
+    image is the same, bit for bit."""
+    name = named.travelling(scene_file, 'reference')     # (a name also keys the cache)
     cache_dir = pathlib.Path(cache_dir or DEFAULT_DIR)
-    stem = named.stem(scene_file)
-    base = f'{stem}_{res}_path{max_depth}_{spp}spp_' \
-           f'{reference_key(scene_file, res, spp, max_depth)}'
+    base = f'{named.stem(name)}_{res}_path{max_depth}_{spp}spp_' \
+           f'{reference_key(name, res, spp, max_depth)}'
     paths = [cache_dir / f'{base}_{h}.exr' for h in 'ab']
-    if cluster is not None and not all(p.exists() for p in paths):
-        from .cluster import client
-        with client(cluster) as c:
-            halves, parts = _halves_on_cluster(c, named.travelling(scene_file, 'reference'),
-                                               res, spp, max_depth,
-                                               cache_dir / 'passes' / base, show_progress)
-        cached_halves(paths, lambda i: halves[i])
-        for part in parts:
-            part.unlink(missing_ok=True)
-        with contextlib.suppress(OSError):
-            (cache_dir / 'passes' / base).rmdir()
-    scene = None
-
-    def render_half(i):
-        nonlocal scene
-        scene = scene or load_scene(scene_file, res)
-        return render_path(scene, max(1, spp // 2), max_depth, seed=1 + i,
-                           show_progress=show_progress)
-    halves = cached_halves(paths, render_half)
+    if all(p.exists() for p in paths):
+        return Reference(*(read_exr_rgb(p) for p in paths), spp)
+    from .cluster import client
+    with client(cluster) as c:
+        made, parts = _halves_in_chunks(c, name, res, spp, max_depth,
+                                        cache_dir / 'passes' / base, show_progress)
+    halves = cached_halves(paths, lambda i: made[i])
+    for part in parts:
+        part.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        (cache_dir / 'passes' / base).rmdir()
     return Reference(halves[0], halves[1], spp)
 
 

@@ -75,11 +75,12 @@ def test_a_worker_killed_mid_job_changes_nothing(tmp_path, monkeypatch):
         assert a.tobytes() == b.tobytes()
 
 
-def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch):
-    """A job cut short leaves its finished chunks and its folded sums; the
-    next run takes them as they are: here a planted chunk of zeros (half a's
-    first) and a planted fold of zeros holding half b's first chunk, so
-    each half is its second chunk alone."""
+@pytest.mark.parametrize('where', [None, 'local:2'])
+def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch, where):
+    """A job cut short (on a cluster or in this process) leaves its finished
+    chunks and its folded sums; the next run takes them as they are: here a
+    planted chunk of zeros (half a's first) and a planted fold of zeros
+    holding half b's first chunk, so each half is its second chunk alone."""
     import mitsuba as mi
     monkeypatch.setattr(refmod, 'CHUNK_SAMPLES', 32 * 32 * 256)     # (a pass a chunk)
     plans = [refmod.chunks(512, 1 + h, 32 * 32) for h in (0, 1)]
@@ -95,7 +96,7 @@ def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch):
     np.save(parts / 'fold_1_1.npy', zeros)
     (parts / 'fold_1.json').write_text(json.dumps({'next': 1, 'file': 'fold_1_1.npy'}))
     kept = refmod.reference(SCENE, 32, spp=1024, cache_dir=tmp_path, show_progress=False,
-                            cluster='local:2')
+                            cluster=where)
     for half, second in zip((kept.half_a, kept.half_b), seconds):
         assert half.tobytes() == ((zeros + second) / 512).astype(np.float32).tobytes()
     assert not parts.exists()
