@@ -54,11 +54,11 @@ def pass_spp(pixels: int) -> int:
     return 1 << (k.bit_length() - 1)
 
 
-def passes(spp: int, seed: int, pass_spp: int = MAX_PASS_SPP) -> list:
+def passes(spp: int, seed: int, per_pass: int = MAX_PASS_SPP) -> list:
     """The passes ``(spp, seed)`` of a ``path`` render of ``spp`` samples
-    per pixel."""
-    count = max(1, -(-spp // pass_spp))
-    return [(min(pass_spp, spp - i * pass_spp) if spp > pass_spp else spp, seed * 100003 + i)
+    per pixel, ``per_pass`` each (the last one the rest)."""
+    count = max(1, -(-spp // per_pass))
+    return [(min(per_pass, spp - i * per_pass) if spp > per_pass else spp, seed * 100003 + i)
             for i in range(count)]
 
 

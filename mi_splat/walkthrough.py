@@ -265,6 +265,8 @@ def animation(scene_name, path: CameraPath, out_dir, res: int | None = None,
                             '(give integrator_params)')
         integrator_params = {'type': 'radiance_cache_splat', **own.parameters()}
     integrator = mi.load_dict(integrator_params)
+    if not hasattr(integrator, 'render_frame'):
+        raise TypeError('animation: integrator_params must name radiance_cache_splat')
     t0 = time.perf_counter()
     key_frames = len(path.poses)
     records = build_cache(scene, path, integrator, spp, seed)

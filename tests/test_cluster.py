@@ -1,8 +1,10 @@
-"""Reference jobs on a Dask cluster (`LocalCluster`, 2 worker processes):
-the image equals the in-process one bit for bit, also when a worker dies
-mid-job; passes already on disk are not rendered again; a scheduler that
-cannot be reached is a clear error within seconds; a scene object cannot
-travel."""
+"""Jobs on a Dask cluster (`LocalCluster`, 2 worker processes, small
+scenes): a reference equals the in-process one bit for bit (also through
+the CLI, and when a worker is killed mid-job); chunks already on disk are
+not rendered again; a scheduler that cannot be reached is a clear error
+within seconds; a scene object cannot travel, a function-named one does;
+workers get their cores; the sweep's error columns, the frozen-cache
+animation and the walkthrough CLI on a cluster."""
 
 import json
 import os
