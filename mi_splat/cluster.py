@@ -207,6 +207,9 @@ def map_tasks(c, fn, tasks: list, desc: str, show_progress: bool = True):
     from distributed import as_completed
     futures = [c.submit(fn, *task, pure=False) for task in tasks]    # (keys unique per call)
     index = {f.key: i for i, f in enumerate(futures)}
-    for f in progress(as_completed(futures), desc=desc, enabled=show_progress,
+    # (as_completed waits on the default client's event loop unless told: with
+    # another client in this process, a task run again after a worker died
+    # was then awaited on two loops, a RuntimeError)
+    for f in progress(as_completed(futures, loop=c.loop), desc=desc, enabled=show_progress,
                       total=len(futures)):
         yield index[f.key], f.result()

@@ -26,6 +26,15 @@ from mi_splat import cluster, reference as refmod  # noqa: E402
 SCENE = SCENES / 'cornell_box.xml'
 
 
+@pytest.fixture(scope='module')
+def local2():
+    """The address of one ``'local:2'`` cluster (2 pinned one-core worker
+    processes) that the jobs of these tests share: each job connects to it
+    as to any scheduler (starting one a test cost a third of the time)."""
+    with cluster.client('local:2') as c:
+        yield c.scheduler.address
+
+
 def _halves_of(scene, tmp, res, spp, **kw):
     r = refmod.reference(scene, res, spp=spp, cache_dir=tmp, show_progress=False, **kw)
     return r.half_a, r.half_b
@@ -35,21 +44,24 @@ def _halves(tmp, res, spp, **kw):
     return _halves_of(SCENE, tmp, res, spp, **kw)
 
 
-def test_cluster_reference_equals_the_in_process_one(tmp_path, monkeypatch):
+def test_cluster_reference_equals_the_in_process_one(tmp_path, monkeypatch, local2):
     monkeypatch.setattr(refmod, 'CHUNK_SAMPLES', 32 * 32 * 256)     # (2 chunks a half)
     local = _halves(tmp_path / 'here', 32, 1024)
-    far = _halves(tmp_path / 'cluster', 32, 1024, cluster='local:2')
+    far = _halves(tmp_path / 'cluster', 32, 1024, cluster=local2)
     for a, b in zip(local, far):
         assert a.tobytes() == b.tobytes()
     assert not any((tmp_path / 'cluster' / 'passes').glob('*/*.npy'))   # (removed when done)
 
 
-def test_a_worker_killed_mid_job_changes_nothing(tmp_path, monkeypatch):
+def test_a_worker_killed_mid_job_changes_nothing(tmp_path, monkeypatch, local2):
     """One worker process is killed (SIGKILL) once the first chunk is on
     disk, while the other chunks run; Dask runs its tasks again on a worker
-    (the nanny's new one) and the halves are the in-process ones."""
-    res, spp = 64, 4096
-    monkeypatch.setattr(refmod, 'CHUNK_SAMPLES', res * res * 256)   # (8 chunks a half)
+    (the nanny's new one) and the halves are the in-process ones.  Other
+    clients live in this process (``local2``'s, and those of the jobs before,
+    as in a notebook): the retried tasks are awaited on the job's own
+    client's loop (on the default client's, 2 runs in 5 failed)."""
+    res, spp = 64, 2048
+    monkeypatch.setattr(refmod, 'CHUNK_SAMPLES', res * res * 128)   # (8 chunks a half)
     local = _halves(tmp_path / 'here', res, spp)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as lc:
@@ -77,8 +89,8 @@ def test_a_worker_killed_mid_job_changes_nothing(tmp_path, monkeypatch):
         assert a.tobytes() == b.tobytes()
 
 
-@pytest.mark.parametrize('where', [None, 'local:2'])
-def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch, where):
+@pytest.mark.parametrize('on_cluster', [False, True])
+def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch, on_cluster, local2):
     """A job cut short (on a cluster or in this process) leaves its finished
     chunks and its folded sums; the next run takes them as they are: here a
     planted chunk of zeros (half a's first) and a planted fold of zeros
@@ -98,13 +110,13 @@ def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch, where):
     np.save(parts / 'fold_1_1.npy', zeros)
     (parts / 'fold_1.json').write_text(json.dumps({'next': 1, 'file': 'fold_1_1.npy'}))
     kept = refmod.reference(SCENE, 32, spp=1024, cache_dir=tmp_path, show_progress=False,
-                            cluster=where)
+                            cluster=local2 if on_cluster else None)
     for half, second in zip((kept.half_a, kept.half_b), seconds):
         assert half.tobytes() == ((zeros + second) / 512).astype(np.float32).tobytes()
     assert not parts.exists()
 
 
-def test_a_scene_named_by_a_function_travels(tmp_path):
+def test_a_scene_named_by_a_function_travels(tmp_path, local2):
     """``'module:function'`` returning the scene dict: the function takes
     no ``res``, so the films of its dict are set to it; the cluster's
     workers (one Dr.Jit thread each, the cores split between them) give the
@@ -114,15 +126,15 @@ def test_a_scene_named_by_a_function_travels(tmp_path):
     name = 'mitsuba:cornell_box'
     local = _halves_of(name, tmp_path / 'here', 24, 512)
     assert local[0].shape == (24, 24, 3)
-    far = _halves_of(name, tmp_path / 'cluster', 24, 512, cluster='local:2')
+    far = _halves_of(name, tmp_path / 'cluster', 24, 512, cluster=local2)
     for a, b in zip(local, far):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
 
 
-def test_workers_get_the_cores_split_between_them():
+def test_workers_get_the_cores_split_between_them(local2):
     """Each of 2 local workers pinned to its half of the cores, its renders
     on as many Dr.Jit threads."""
-    with cluster.client('local:2') as c:
+    with cluster.client(local2) as c:
         got = sorted(c.run(cluster.threads).values(), key=lambda t: t[1])
     share = max(1, cluster.cores() // 2)
     assert [n for n, _ in got] == [share] * 2
@@ -169,7 +181,7 @@ def test_scene_objects_cannot_travel():
             pass
 
 
-def test_check_runs_one_task_per_scene(tmp_path):
+def test_check_runs_one_task_per_scene(tmp_path, local2):
     """``check`` on a cluster: one task per scene, the same rows as in this
     process where they do not depend on time (the splat's records, its
     brightness to the rounding of its atomic sums, the refusal of a scene
@@ -180,7 +192,7 @@ def test_check_runs_one_task_per_scene(tmp_path):
     targets = [str(SCENES / 'cornell_box.xml'), str(bad)]
     kw = dict(res=24, spp=2, ref_spp=16, cache_dir=tmp_path / 'refs', show_progress=False)
     here = check.run(targets, out_dir=tmp_path / 'here', **kw)
-    far = check.run(targets, out_dir=tmp_path / 'far', cluster='local:2', **kw)
+    far = check.run(targets, out_dir=tmp_path / 'far', cluster=local2, **kw)
     assert [r.status for r in far] == [r.status for r in here] == ['ok', 'refused']
     assert far[0].records == here[0].records
     assert far[0].brightness == pytest.approx(here[0].brightness, rel=1e-6)   # (atomics)
@@ -188,7 +200,7 @@ def test_check_runs_one_task_per_scene(tmp_path):
     assert (tmp_path / 'far' / 'index.md').exists()
 
 
-def test_sweep_on_a_cluster_has_the_in_process_errors(tmp_path):
+def test_sweep_on_a_cluster_has_the_in_process_errors(tmp_path, local2):
     """One task per grid point: the error columns are the in-process ones
     (the splat's to the rounding of its atomic sums); every worker that ran
     a point timed its own ``path`` curve, against which that point's
@@ -199,7 +211,7 @@ def test_sweep_on_a_cluster_has_the_in_process_errors(tmp_path):
                                denoised=False)
     kw = dict(show_progress=False, cache_dir=tmp_path / 'refs')
     here = sweep.run_sweep(SCENE, 24, config, **kw)
-    far = sweep.run_sweep(SCENE, 24, config, cluster='local:2', **kw)
+    far = sweep.run_sweep(SCENE, 24, config, cluster=local2, **kw)
 
     def errors(result, method):
         return sorted((r['accuracy'], r['spp'], r['relmse'], r['flip']) for r in result.rows
@@ -217,7 +229,7 @@ def test_sweep_on_a_cluster_has_the_in_process_errors(tmp_path):
     assert all(np.isfinite(r['speedup']) for r in far.speedups())
 
 
-def test_animation_from_a_frozen_cache_across_workers(tmp_path):
+def test_animation_from_a_frozen_cache_across_workers(tmp_path, local2):
     """The cache built once over the key frames and saved; the frames, two
     a task, rendered from it on two workers, equal those rendered here, and
     none adds a record."""
@@ -229,7 +241,7 @@ def test_animation_from_a_frozen_cache_across_workers(tmp_path):
     kw = dict(res=24, integrator_params=params, times=path.times()[:6], frames_per_task=2,
               show_progress=False)
     here = animation(SCENE, path, tmp_path / 'here', **kw)
-    far = animation(SCENE, path, tmp_path / 'far', cluster='local:2', **kw)
+    far = animation(SCENE, path, tmp_path / 'far', cluster=local2, **kw)
     assert here.key_frames == 3 and here.records == far.records > 0
     assert len(far.frames) == 6
     for a, b in zip(here.frames, far.frames):
@@ -238,7 +250,7 @@ def test_animation_from_a_frozen_cache_across_workers(tmp_path):
     assert np.isfinite(flicker([f.indirect for f in far.frames]))
 
 
-def test_walkthrough_cli_frozen_on_a_cluster(tmp_path, capsys):
+def test_walkthrough_cli_frozen_on_a_cluster(tmp_path, capsys, local2):
     from mi_splat.cli import main
     path_file = tmp_path / 'poses.json'
     path_file.write_text(json.dumps({'fps': 4, 'poses': [
@@ -247,7 +259,7 @@ def test_walkthrough_cli_frozen_on_a_cluster(tmp_path, capsys):
     out = tmp_path / 'walk.gif'
     rc = main(['walkthrough', str(SCENE), '--path', str(path_file), '-o', str(out),
                '--res', '24', '--hemisphere-samples', '32', '--reference-spp', '0',
-               '--reference-res', '12', '--frozen', '--cluster', 'local:2',
+               '--reference-res', '12', '--frozen', '--cluster', local2,
                '--frames-per-task', '2', '--compare-sequential'])
     assert rc == 0 and out.exists()
     text = capsys.readouterr().out
