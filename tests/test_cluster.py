@@ -90,7 +90,7 @@ def test_a_worker_killed_mid_job_changes_nothing(tmp_path, monkeypatch, local2):
 
 
 @pytest.mark.parametrize('on_cluster', [False, True])
-def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch, on_cluster, local2):
+def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch, request, on_cluster):
     """A job cut short (on a cluster or in this process) leaves its finished
     chunks and its folded sums; the next run takes them as they are: here a
     planted chunk of zeros (half a's first) and a planted fold of zeros
@@ -110,7 +110,7 @@ def test_chunks_on_disk_are_not_rendered_again(tmp_path, monkeypatch, on_cluster
     np.save(parts / 'fold_1_1.npy', zeros)
     (parts / 'fold_1.json').write_text(json.dumps({'next': 1, 'file': 'fold_1_1.npy'}))
     kept = refmod.reference(SCENE, 32, spp=1024, cache_dir=tmp_path, show_progress=False,
-                            cluster=local2 if on_cluster else None)
+                            cluster=request.getfixturevalue('local2') if on_cluster else None)
     for half, second in zip((kept.half_a, kept.half_b), seconds):
         assert half.tobytes() == ((zeros + second) / 512).astype(np.float32).tobytes()
     assert not parts.exists()
