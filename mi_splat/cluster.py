@@ -77,7 +77,9 @@ def _worker_plugin(per_worker: int | None):
     from distributed import WorkerPlugin
 
     class Cores(WorkerPlugin):
-        name = 'mi_splat-cores'
+        # (a client that only sets threads must not replace, under the same
+        # name, the plugin that pins a local cluster's restarted workers)
+        name = 'mi_splat-cores' if per_worker is None else 'mi_splat-cores-pinned'
 
         def setup(self, worker):
             from . import threads

@@ -133,8 +133,11 @@ def test_a_scene_named_by_a_function_travels(tmp_path, local2):
 
 def test_workers_get_the_cores_split_between_them(local2):
     """Each of 2 local workers pinned to its half of the cores, its renders
-    on as many Dr.Jit threads."""
+    on as many Dr.Jit threads; also a worker the nanny starts again after a
+    client reached the cluster by its address (that client's plugin sets the
+    threads and leaves the pinning one in place)."""
     with cluster.client(local2) as c:
+        c.restart_workers([sorted(c.scheduler_info()['workers'])[0]])
         got = sorted(c.run(cluster.threads).values(), key=lambda t: t[1])
     share = max(1, cluster.cores() // 2)
     assert [n for n, _ in got] == [share] * 2
