@@ -61,3 +61,41 @@ def sector_mask(d, rec):
     reach = np.take_along_axis(np.broadcast_to(rec['near'], d.shape[:-2] + rec['near'].shape),
                                sector[..., None], -1)[..., 0]
     return np.linalg.norm(d, axis=-1) <= reach
+
+
+class RayCounter:
+    """Counts the rays a block of code casts through ``mi.Scene``'s
+    ``ray_intersect`` and ``ray_test`` from Python (every active lane of
+    every call, in symbolic loops too: an atomic add in the kernel that
+    traces the ray), independently of the integrator's own ``stats['rays']``.
+    Rays Mitsuba casts from C++ (its ``path`` integrator) are not seen."""
+
+    NAMES = ('ray_intersect', 'ray_test')
+
+    def __enter__(self):
+        import drjit as dr
+        self.count = dr.zeros(mi.UInt32, 1)
+        self._orig = {name: getattr(mi.Scene, name) for name in self.NAMES}
+        for name, orig in self._orig.items():
+            setattr(mi.Scene, name, self._counted(orig))
+        return self
+
+    def _counted(self, orig):
+        import drjit as dr
+
+        def counted(scene, ray, *args, **kwargs):
+            active = kwargs.get('active', args[-1] if args and isinstance(args[-1], mi.Bool)
+                                else True)
+            lanes = dr.full(mi.Bool, True, dr.width(ray.o)) & mi.Bool(active)
+            dr.scatter_reduce(dr.ReduceOp.Add, self.count, mi.UInt32(1), mi.UInt32(0), lanes)
+            return orig(scene, ray, *args, **kwargs)
+        return counted
+
+    def __exit__(self, *exc):
+        for name, orig in self._orig.items():
+            setattr(mi.Scene, name, orig)
+        return False
+
+    @property
+    def rays(self) -> int:
+        return int(self.count[0])

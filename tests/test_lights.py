@@ -5,7 +5,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import SCENES, splat_integrator
+from conftest import SCENES, RayCounter, splat_integrator
 from test_analytic import LE, RHO, closed_sphere
 
 from mi_splat import lights
@@ -236,17 +236,21 @@ def test_delta_lights_are_exact():
     lit = ref.mean(-1) > 0.05
     assert np.abs(a - b)[lit].mean() < 0.01 * ref[lit].mean()
     assert np.abs(a - ref)[lit].mean() < 0.015 * ref[lit].mean()
-    sampled = [np.array(mi.render(scene, integrator=splat_integrator(
-        max_depth=2, direct_light='sample'), spp=16, seed=s)) for s in (1, 2)]
-    assert np.abs(sampled[0] - sampled[1])[lit].mean() > 5 * np.abs(a - b)[lit].mean()
+    # one light sample per pixel: a sampled light is chosen among the three,
+    # the exact ones are all evaluated (no selection noise between seeds)
+    one = dict(max_depth=2, direct_supersampling=1, direct_refine=0)
+    exact, sampled = [[np.array(mi.render(scene, integrator=splat_integrator(
+        **one, direct_light=mode), spp=1, seed=s)) for s in (1, 2)] for mode in ('auto', 'sample')]
+    assert np.abs(sampled[0] - sampled[1])[lit].mean() > \
+        5 * np.abs(exact[0] - exact[1])[lit].mean()
     integ = splat_integrator(max_depth=2, direct_supersampling=4, direct_refine=0)
-    mi.render(scene, integrator=integ, spp=1)
+    with RayCounter() as cast:
+        mi.render(scene, integrator=integ, spp=1)
     assert set(routes(integ).values()) == {'exact'}
-    # the scene's three lights, each one shadow ray per direct-light camera
-    # ray and no BSDF sample: per image sample its G-buffer ray and 4 x (a
-    # camera ray and 3 shadow rays)
-    st = integ.stats
-    assert st['rays'] == 24 * 24 * (1 + 4 * (1 + 3))
+    # the rays the render cast, counted at the scene's ray calls: per image
+    # sample its G-buffer ray and 4 x (a camera ray and a shadow ray for
+    # each of the three lights), no BSDF sample
+    assert integ.stats['rays'] == cast.rays == 24 * 24 * (1 + 4 * (1 + 3))
 
 
 def test_many_delta_lights_are_sampled():
@@ -462,10 +466,12 @@ def test_refinement_goes_to_the_edges(rfilter):
     refined = 0
     for name, D, bound in (('plain', 2, 0.0), ('refined', 2, 1e-3), ('all', 8, 0.0)):
         integ = splat_integrator(max_depth=2, direct_supersampling=D, direct_refine=bound)
-        img = np.array(mi.render(scene, integrator=integ, spp=4, seed=2))
+        with RayCounter() as cast:
+            img = np.array(mi.render(scene, integrator=integ, spp=4, seed=2))
         assert abs(img.mean() - ref.mean()) < 0.01 * ref.mean()
         err[name] = np.mean((img - ref) ** 2)
-        rays[name] = integ.stats['rays']
+        rays[name] = cast.rays              # (counted at the scene's ray calls)
+        assert integ.stats['rays'] == cast.rays
         refined = max(refined, integ.stats['direct_refined'])
     assert 0.02 * 48 * 48 < refined < 0.3 * 48 * 48
     # a refined pixel casts what four times the direct rays cast there
