@@ -65,7 +65,6 @@ def _on_variant_change(old, new):
 
 mi.detail.add_variant_callback(_on_variant_change)
 register()
-importlib.import_module('.threads', __name__).configure()   # (Mitsuba's EXR I/O: threads.py)
 
 
 def __getattr__(name):

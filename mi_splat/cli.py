@@ -176,6 +176,8 @@ def main(argv=None) -> int:
               '(llvm_ad_rgb, cuda_ad_rgb)', file=sys.stderr)
         return 2
     import mi_splat  # noqa: F401  (registers the plugin)
+    from mi_splat import threads
+    threads.configure()         # (this process is the command's own: threads.py)
     scene = getattr(args, 'scene', None)
     if scene is not None and not pathlib.Path(scene).is_file():
         print(f'error: no scene file {scene}', file=sys.stderr)

@@ -53,11 +53,14 @@ class Output:
     """The developed image of one render, (H, W, C + 1) over the film's
     crop window: the layers ``names`` (``rgb`` first; ``records`` is filled
     in by :meth:`put_records`), ``rgb`` with the film's alpha channel when
-    ``alpha``, and the film's weight channel (1) after the RGB(A) channels,
-    where Mitsuba's film block has it.  Bands develop into their rows."""
+    ``alpha`` (1 where the camera ray hits a surface, and everywhere where
+    ``sky``: the escaping rays see an environment, as Mitsuba's ``path``
+    counts them), and the film's weight channel (1) after the RGB(A)
+    channels, where Mitsuba's film block has it.  Bands develop into their
+    rows."""
 
-    def __init__(self, film: mi.Film, names, alpha: bool = False):
-        self.film, self.names, self.alpha = film, tuple(names), alpha
+    def __init__(self, film: mi.Film, names, alpha: bool = False, sky: bool = False):
+        self.film, self.names, self.alpha, self.sky = film, tuple(names), alpha, sky
         self.w, self.h = [int(v) for v in film.crop_size()]
         self.base = 4 if alpha else 3
         self.C = sum(width(n, alpha) for n in self.names) + 1
@@ -78,7 +81,7 @@ class Output:
             parts = [v.x, v.y, v.z] if LAYERS[name] == 3 else [v]
             out += [(self.at[name] + i, p) for i, p in enumerate(parts)]
             if name == 'rgb' and self.alpha:
-                out.append((3, dr.select(gb.hit, 1.0, 0.0)))
+                out.append((3, mi.Float(1.0) if self.sky else dr.select(gb.hit, 1.0, 0.0)))
         return out
 
     def put_band(self, grid, gb, layers: dict, direct):
@@ -170,15 +173,9 @@ class Output:
         """The (H, W, C + 1) image, the weight channel included."""
         return mi.TensorXf(self.data, shape=(self.h, self.w, self.C))
 
-    def layers(self) -> mi.TensorXf:
-        """The (H, W, C) image of the layers alone (no weight channel)."""
-        img = np.array(self.data).reshape(self.h, self.w, self.C)
-        return mi.TensorXf(np.delete(img, self.base, axis=-1))
-
-
 def split_layers(image, names, alpha: bool = False) -> dict:
     """NumPy (H, W, C) images per layer of an image of the layers ``names``
-    (:meth:`Output.layers`)."""
+    (:meth:`Output.tensor` without its weight channel)."""
     img, out, c = np.array(image).reshape(image.shape), {}, 0
     for name in names:
         out[name] = img[..., c:c + LAYERS[name]]

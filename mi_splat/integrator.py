@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import develop, gbuffer, jit, sensors, settings as params, splat, threads
+from . import calls, develop, gbuffer, jit, sensors, settings as params, splat, threads
 from .brdf import GlossyMaterials
 from .develop import to_film
 from .gbuffer import SampleGrid
@@ -27,6 +27,7 @@ from .progress import progress
 from .pipeline import (RenderStats, SceneContext, StageTimer, join_stats, prepare,
                        render_samples, served_anywhere)
 from .records import RadianceCache, RecordCache
+from .scene_state import SceneState
 from .splat import SplatBuffer, SplatTarget, Weighting
 
 VARIANT = mi.variant()   # the variant this module's class was defined for
@@ -92,13 +93,11 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
     def __init__(self, props=mi.Properties()):
         super().__init__(props)
+        self._load_site = calls.LoadSite.of(calls.caller())
         try:
             self.settings = params.read(props)
         except ValueError as e:
-            # (Mitsuba reports a plugin's error after its own context and a
-            # traceback: the first line a user reads says what is wrong)
-            mi.Log(mi.LogLevel.Warn, str(e))
-            raise
+            calls.refuse(str(e), ValueError)
         s = self.settings
         self.strat = Stratification.of(s.hemisphere_samples)
         extra = -1 if s.max_depth == -1 else max(0, s.max_depth - 3)
@@ -115,7 +114,9 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.radiance_cache = RadianceCache()
         self.context = None          # the bound scene's SceneContext (see bound)
         self.stats = {}
-        self._scene_key, self._scene_shapes = None, []
+        self.reuse = {}              # whether the last bind kept the records, and why
+        self._scene_key, self._scene_shapes, self._state = None, [], None
+        self._binds = 0              # open blocks of bound()
 
     # (the parameters read most: the rest are integrator.settings.<name>)
     accuracy = property(lambda self: self.settings.accuracy)
@@ -133,7 +134,22 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 f'records={len(self.cache)}]')
 
     def aov_names(self):
+        if self._load_site.nesting(calls.caller()):
+            calls.refuse(calls.NOT_NESTED)      # (an 'aov' or 'moment' is loaded around it)
+        return self._channels()
+
+    def _channels(self) -> list:
+        """The film's AOV channels: those of the ``aovs`` layers."""
         return [c for name in self.settings.aov_layers for c in develop.channel_names(name)]
+
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        calls.refuse(calls.NOT_NESTED)
+
+    def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
+        calls.refuse(calls.NOT_DIFFERENTIABLE)
+
+    def render_backward(self, scene, params, grad_in, sensor=0, seed=0, spp=0):
+        calls.refuse(calls.NOT_DIFFERENTIABLE)
 
     # =========================================================================
     #                           Rendering (Algorithm 2)
@@ -141,18 +157,20 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
 
     def render(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
                develop: bool = True, evaluate: bool = True) -> mi.TensorXf:
+        calls.check_call(self, calls.caller())      # (gradients, nesting: before any work)
         if not develop:
             raise RuntimeError('radiance_cache_splat: develop=False is not supported')
+        seed = calls.seed_value(seed)
         sensor = sensors.resolve(scene, sensor)
         film = sensor.film()
-        with dr.suspend_grad(), self._jit_log() as log:
-            alpha = mi.has_flag(film.flags(), mi.FilmFlags.Alpha)
-            names = ('rgb',) + self.settings.aov_layers
-            sensors.check_memory(sensor, spp, self.settings.band_samples, names, alpha)
-            if not self.settings.aov_layers and not self._served(scene):
-                return self._render_by_path(scene, sensor, seed, spp, log)
-            film.prepare(self.aov_names())
-            data = [self._render_views(scene, sensor, seed, spp, names, alpha, log=log)]
+        alpha = sensors.film_alpha(film)
+        names = ('rgb',) + self.settings.aov_layers
+        sensors.check_memory(sensor, spp, self.settings.band_samples, names, alpha)
+        with self._rendering(scene) as (ctx, timer, log):
+            if not self.settings.aov_layers and not self._served(ctx):
+                return self._render_by_path(ctx, sensor, seed, spp, timer, log)
+            film.prepare(self._channels())
+            data = [self._render_views(ctx, sensor, seed, spp, names, alpha, timer, log=log)]
             timer = StageTimer(True, log)
             with timer('develop'):
                 # (evaluated: no work is left lazy; the parameter 'develop' hides the module)
@@ -175,29 +193,38 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         unknown = set(names) - set(develop.LAYERS)
         if unknown:
             raise ValueError(f'radiance_cache_splat: unknown layers {sorted(unknown)}')
+        seed = calls.seed_value(seed)
         sensor = sensors.resolve(scene, sensor)
         names = tuple(names)
         if 'rgb' not in names:
             names = ('rgb',) + names
         sensors.check_memory(sensor, spp, self.settings.band_samples, names, False)
-        with dr.suspend_grad(), self._jit_log() as log:
-            data = self._render_views(scene, sensor, seed, spp, names, False, max_new_records,
-                                      log)
+        with self._rendering(scene) as (ctx, timer, log):
+            data = self._render_views(ctx, sensor, seed, spp, names, False, timer,
+                                      max_new_records, log)
             timer = StageTimer(True, log)
             with timer('develop'):
                 image = np.delete(np.array(data), 3, axis=-1)   # (the film's weight channel)
             self._finish(timer, log)
         return develop.split_layers(image, names)
 
-    def _served(self, scene) -> bool:
-        """Whether the cache serves a surface of ``scene`` (records are made
-        only where ``max_depth`` allows the cached bounce)."""
-        if not self._indirect_enabled:
-            return True         # (direct light only: the splat's own stages)
-        with self.bound(scene) as ctx:
-            return ctx.served
+    @contextmanager
+    def _rendering(self, scene):
+        """The scope of one render: gradients suspended, the kernel log
+        (:meth:`_jit_log`), and the scene bound (:meth:`bound`, timed as
+        the stage ``'tables'``): ``(ctx, timer, log)``."""
+        with dr.suspend_grad(), self._jit_log() as log, ExitStack() as scope:
+            timer = StageTimer(self.settings.stage_timing, log)
+            with timer('tables'):
+                ctx = scope.enter_context(self.bound(scene))
+            yield ctx, timer, log
 
-    def _render_by_path(self, scene, sensor, seed, spp, log):
+    def _served(self, ctx) -> bool:
+        """Whether the cache serves a surface of the bound scene (records
+        are made only where ``max_depth`` allows the cached bounce)."""
+        return not self._indirect_enabled or ctx.served
+
+    def _render_by_path(self, ctx, sensor, seed, spp, timer, log):
         """Every pixel through Mitsuba's ``path`` (same ``max_depth`` and
         ``hide_emitters``): the scene has no surface the cache serves (every
         BSDF specular, or glossy sharper than the records hold), so each
@@ -207,13 +234,13 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         if self._whole_path is None:
             self._whole_path = mi.load_dict({'type': 'path', 'max_depth': self.max_depth,
                                              'hide_emitters': self.settings.hide_emitters})
-        timer = StageTimer(True, log)
         with timer('develop'):
-            image = self._whole_path.render(scene, sensor, seed, spp)
+            image = self._whole_path.render(ctx.scene, sensor, seed, spp)
             dr.eval(image)
         seconds = timer.seconds()
         lights = [{'emitter': e.id(), 'type': e.class_name(), 'route': 'path',
-                   'reason': 'no surface of the scene gets records'} for e in scene.emitters()]
+                   'reason': 'no surface of the scene gets records'}
+                  for e in ctx.scene.emitters()]
         film = sensor.film()
         count = int(dr.prod(film.crop_size())) * (spp or sensor.sampler().sample_count())
         self.stats = {   # (RenderStats' keys, every count of the splat's work zero)
@@ -222,7 +249,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
             'radiance_records': len(self.radiance_cache), 'converged': True, 'covered': 1.0,
             'hemisphere_samples': self.strat.count, 'samples': count, 'lights': lights,
             'harmonics': {}, 'seconds': {**seconds, 'other': 0.0}, 'bands': 1, 'clamped': {},
-            'jit': log.summary()}
+            'reuse': dict(self.reuse), 'jit': log.summary()}
         return image
 
     @contextmanager
@@ -267,6 +294,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         seconds['other'] = max(0.0, seconds['total'] - sum(
             v for k, v in seconds.items() if k not in ('total', 'other')))
         self.stats['seconds'] = seconds
+        self.stats['reuse'] = dict(self.reuse)
         self.stats['jit'] = log.summary()
 
     def render_frame(self, scene: mi.Scene, sensor=0, seed=0, spp: int = 0,
@@ -282,44 +310,44 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         return self.render_layers(scene, sensor, seed, spp, names=('rgb', 'indirect'),
                                   max_new_records=max_new_records)
 
-    def _render_views(self, scene, sensor, seed, spp, names, alpha, budget=None, log=None):
+    def _render_views(self, ctx, sensor, seed, spp, names, alpha, timer, budget=None,
+                      log=None):
         """:meth:`_render_image` of the sensor, or, for a batch sensor, of
         each of its views (side by side in its film, sharing the caches:
         placement in each view costs what a single view's does): the
-        (H, W, C + 1) output (:meth:`mi_splat.develop.Output.tensor`)."""
+        (H, W, C + 1) output (:meth:`mi_splat.develop.Output.tensor`).
+        ``timer`` times the first view (it holds the binding's seconds)."""
         views = sensors.views(sensor)
         if len(views) == 1:
-            return self._render_image(scene, sensor, seed, spp, names, alpha, budget, log)
+            return self._render_image(ctx, sensor, seed, spp, names, alpha, timer, budget, log)
         parts, stats = [], []
         for i, view in enumerate(views):
-            parts.append(np.array(self._render_image(scene, view, seed + 7919 * i, spp, names,
-                                                     alpha, budget, log)))
+            view_seed = (seed + 7919 * i) & 0xFFFFFFFF
+            parts.append(np.array(self._render_image(ctx, view, view_seed, spp, names, alpha,
+                                                     timer, budget, log)))
+            timer = StageTimer(self.settings.stage_timing, log)
             stats.append(self.stats)
         self.stats = {**join_stats(stats), 'views': len(views)}
         return mi.TensorXf(np.concatenate(parts, axis=1))
 
-    def _render_image(self, scene, sensor, seed, spp, names, alpha, budget=None, log=None):
+    def _render_image(self, ctx, sensor, seed, spp, names, alpha, timer, budget=None,
+                      log=None):
         """Algorithm 2 (:func:`mi_splat.pipeline.render_samples`) over the
         film, band by band where it has more than ``band_samples`` samples
         (the bands share the caches: a band's records serve the next), each
         band developed into the layers ``names`` as soon as it is done; the
-        (H, W, C + 1) output, evaluated."""
+        (H, W, C + 1) output, evaluated.  ``timer`` times the first band."""
         stats = []
-        timer = StageTimer(self.settings.stage_timing, log)
-        with timer('tables'):
-            ctx = self._bind(scene)
-        try:
-            output = develop.Output(sensor.film(), names, alpha)
-            parts = prepare(sensor, seed, spp, self.settings.band_samples)
-            settings, record_settings = self._for_film(sensor.film(), parts[0][1].spp, ctx)
-            for sampler, grid in progress(parts, 'bands', enabled=len(parts) > 1):
-                left = None if budget is None else max(0, budget - sum(
-                    st['new_records'] + st['new_radiance_records'] for st in stats))
-                stats.append(render_samples(ctx, self._kinds(ctx, record_settings), settings,
-                                            sensor, sampler, grid, seed, timer, output, left))
-                timer = StageTimer(self.settings.stage_timing, log)
-        finally:
-            self._release()
+        output = develop.Output(sensor.film(), names, alpha, sensors.sky_alpha(ctx.scene,
+                                self.settings.hide_emitters))
+        parts = prepare(sensor, seed, spp, self.settings.band_samples)
+        settings, record_settings = self._for_film(sensor.film(), parts[0][1].spp, ctx)
+        for sampler, grid in progress(parts, 'bands', enabled=len(parts) > 1):
+            left = None if budget is None else max(0, budget - sum(
+                st['new_records'] + st['new_radiance_records'] for st in stats))
+            stats.append(render_samples(ctx, self._kinds(ctx, record_settings), settings,
+                                        sensor, sampler, grid, seed, timer, output, left))
+            timer = StageTimer(self.settings.stage_timing, log)
         self.stats = join_stats(stats)
         if 'records' in names:
             output.put_records(self._record_count_image(sensor))
@@ -411,49 +439,88 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def bound(self, scene):
         """``with integrator.bound(scene) as ctx:`` the
         :class:`mi_splat.pipeline.SceneContext` of ``scene`` (its glossy
-        materials and light routing) while the block runs; the context lets
-        go of the scene when the block ends (see :meth:`_release`).  Binding
-        a scene other than the last one clears the record caches: records
-        belong to one scene."""
+        materials and light routing) while the block runs, the records made
+        anew first if the scene is another one or was edited since the last
+        render (:meth:`_bind`); the context lets go of the scene when the
+        outermost block ends (see :meth:`_release`)."""
         ctx = self._bind(scene)
+        self._binds += 1
         try:
             yield ctx
         finally:
-            self._release()
+            self._binds -= 1
+            if self._binds == 0:
+                self._release()
 
     def _bind(self, scene) -> SceneContext:
         """The :class:`mi_splat.pipeline.SceneContext` of ``scene``: its
-        glossy materials and light routing, built when
-        the scene changes.  Records are reused across renders of the same
-        scene only (rendering another scene clears the caches).
+        glossy materials and light routing.  Records are reused across
+        renders of the same scene while what they depend on stays as it
+        was (:mod:`mi_splat.scene_state`): another scene, or an edit
+        through ``mi.traverse`` of anything but the sensor, makes them
+        anew (and the tables that edit touches); ``self.reuse`` says which
+        and why (``stats['reuse']``).  Inside a block of :meth:`bound` the
+        scene is bound already and nothing is compared again.
 
         The scene is recognised by its shapes, which are kept alive here so
         that their identities cannot be reused by another scene (Mitsuba
         scenes take no weak references, and holding the scene itself would
-        make a reference cycle through C++).  Edits of a scene through
-        ``mi.traverse`` are not detected: call :meth:`clear_cache` after them.
-        The context holds the scene itself only until :meth:`_release`
-        (:meth:`bound` calls it when its block ends).
-        """
+        make a reference cycle through C++).  The context holds the scene
+        itself only until :meth:`_release`."""
         shapes = list(scene.shapes())
         key = tuple(id(s) for s in shapes)
-        if self._scene_key is not None and key != self._scene_key:
+        if self._binds and key == self._scene_key:
+            self.context.scene = scene
+            return self.context
+        rebuild = {'routing', 'materials'}
+        if self._state is None:
+            given = len(self.cache) + len(self.radiance_cache) > 0
+            self._state = SceneState(scene)
+            self.reuse = {'kept': given, 'edited': [], 'reason': (
+                'records given before the first render (use_cache)' if given
+                else 'the first render of this scene')}
+        elif key != self._scene_key:
+            self._state = SceneState(scene)
+            self.reuse = {'kept': False, 'edited': [], 'reason': (
+                'another scene than the last render\'s: records belong to one scene')}
+        else:
+            edits = self._state.edits()
+            edited = [k for k, _ in edits.keys]
+            if edits.keep_records:
+                self.reuse = {'kept': True, 'edited': edited, 'reason': (
+                    f'only the sensor was edited ({edits.describe()}): records are in world '
+                    'space' if edited else 'no parameter of the scene was edited')}
+                rebuild = set()
+            else:
+                self.reuse = {'kept': False, 'edited': edited,
+                              'reason': f'edited: {edits.describe()}'}
+                roles = {role for _, role in edits.keys}
+                if not roles & {'bsdf', 'scene'}:
+                    rebuild.discard('materials')    # (tables of BSDFs no edit touched)
+        if not self.reuse['kept']:
             self.clear_cache()
-        if key != self._scene_key or self.context is None:
-            sensors.check_media(scene, shapes)
-            s = self.settings
-            self.context = SceneContext(
-                scene=scene,
-                # The glossy BSDFs of the scene, their HSH orders and BRDF tables
-                materials=GlossyMaterials.of(scene, s.hsh_order, s.max_hsh_order),
-                # Where each emitter's light goes (exact, sampled, cached)
-                routing=LightRouting(scene, s.direct_light, self._indirect_enabled,
-                                     s.hemisphere_samples),
-                record_settings=self.record_settings, path=self._path)
-            self.context.served = served_anywhere(shapes, self.context.materials)
+        if self.context is None or rebuild:
+            self.context = self._context(scene, shapes, None if 'materials' in rebuild
+                                         else self.context.materials)
         self.context.scene = scene
         self._scene_key, self._scene_shapes = key, shapes
         return self.context
+
+    def _context(self, scene, shapes, materials=None) -> SceneContext:
+        """A new :class:`mi_splat.pipeline.SceneContext` of ``scene``
+        (keeping ``materials`` where given)."""
+        sensors.check_media(scene, shapes)
+        s = self.settings
+        ctx = SceneContext(
+            scene=scene,
+            # The glossy BSDFs of the scene, their HSH orders and BRDF tables
+            materials=materials or GlossyMaterials.of(scene, s.hsh_order, s.max_hsh_order),
+            # Where each emitter's light goes (exact, sampled, cached)
+            routing=LightRouting(scene, s.direct_light, self._indirect_enabled,
+                                 s.hemisphere_samples),
+            record_settings=self.record_settings, path=self._path)
+        ctx.served = served_anywhere(shapes, ctx.materials)
+        return ctx
 
     def _release(self):
         """Drop the bound context's reference to its scene.  A scene owns its
@@ -503,5 +570,3 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         np.add.at(img[..., 0], (y[inside], x[inside]), 1.0)
         return img
 
-
-_to_film = develop.to_film

@@ -219,7 +219,13 @@ class KernelLog:
     cache), ``launches`` (every operation the history records: kernels,
     reductions, copies, fills), ``codegen_s`` and ``backend_s`` (seconds of
     IR generation, paid at every launch, and of LLVM/PTX compilation, paid
-    at every compile) and ``host_reads``."""
+    at every compile) and ``host_reads``.
+
+    Reading the history empties it.  Where the caller records a history of
+    its own (``JitFlag.KernelHistory`` on when the render starts), the log
+    leaves it alone, so that the caller finds its kernels and the render's
+    there afterwards: the summary then counts host reads only
+    (``history`` says ``'caller'``)."""
 
     KEYS = ('compiled', 'cached', 'disk', 'launches', 'codegen_s', 'backend_s', 'host_reads')
 
@@ -227,11 +233,13 @@ class KernelLog:
         self.stages = {}
         self._flag = None
         self._reads = 0
+        self._own = False       # (whether the history is the log's to read)
 
     def open(self):
         self._flag = dr.flag(dr.JitFlag.KernelHistory)
-        dr.set_flag(dr.JitFlag.KernelHistory, True)
-        dr.kernel_history_clear()
+        self._own = not self._flag
+        if self._own:
+            dr.set_flag(dr.JitFlag.KernelHistory, True)
         self._reads = host_reads()
         return self
 
@@ -245,7 +253,7 @@ class KernelLog:
         if self._flag is None:
             return
         st = self.stages.setdefault(stage, dict.fromkeys(self.KEYS, 0))
-        for h in dr.kernel_history():
+        for h in (dr.kernel_history() if self._own else ()):
             st['launches'] += 1
             if h['type'] != dr.KernelType.JIT:
                 continue
@@ -267,18 +275,5 @@ class KernelLog:
         for st in self.stages.values():
             for k in self.KEYS:
                 total[k] += st[k]
-        return {**total, 'stages': {k: dict(v) for k, v in self.stages.items()}}
-
-
-def join(parts: list) -> dict:
-    """The sum of several :meth:`KernelLog.summary` results (bands, views)."""
-    out = dict.fromkeys(KernelLog.KEYS, 0)
-    out['stages'] = {}
-    for p in parts:
-        for k in KernelLog.KEYS:
-            out[k] += p[k]
-        for name, st in p['stages'].items():
-            acc = out['stages'].setdefault(name, dict.fromkeys(KernelLog.KEYS, 0))
-            for k in KernelLog.KEYS:
-                acc[k] += st[k]
-    return out
+        return {**total, 'history': 'own' if self._own else 'caller',
+                'stages': {k: dict(v) for k, v in self.stages.items()}}

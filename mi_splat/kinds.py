@@ -57,6 +57,11 @@ class RecordKind:
     def accuracy(self) -> float:
         return self.weighting.accuracy
 
+    def harmonics(self, work) -> dict:
+        """Its part of ``stats['harmonics']`` from its splat's ``work``
+        (:class:`mi_splat.splat.SplatWork`): none but radiance records'."""
+        return {}
+
     def serves(self, gb: GBuffer) -> mi.Bool:
         """The samples this kind's records must cover."""
         raise NotImplementedError
@@ -175,3 +180,7 @@ class RadianceKind(RecordKind):
         lobe = self.serves(gb)
         L = dr.select(lobe, self.filled(buffer, lobe, grid, holes), 0.0)
         return L, L
+
+    def harmonics(self, work) -> dict:
+        return {'order': self.cache.order, 'candidate_pairs': work.candidates,
+                'flat_pairs': work.flat, 'tilted_pairs': work.tilted}

@@ -59,6 +59,8 @@ class RenderStats(TypedDict):
     bands: int                  # bands of rows the film was rendered in (band_samples)
     clamped: dict               # per kind: new records whose radius hit the 'min' or 'max' bound
     estimator: str              # 'splat', or 'path' where no surface gets records (served_anywhere)
+    reuse: dict                 # kept: whether the render reused the records; reason; edited:
+                                # the scene's parameters edited since the render before
 
 
 def join_stats(parts: list) -> dict:
@@ -403,8 +405,9 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
     direct_total -= light_only * settings.bsdf_samples
     record_rays = sum(r.rays + counts.get(f'{run.kind.name}_hits', 0) * run.kind.hit_rays
                       for run, r in zip(runs, placed))
-    radiance = next((run for run in runs if run.kind.layer == 'glossy'), None)
-    work_r = radiance.work if radiance else SplatWork()
+    harmonics = {'order': 0, 'candidate_pairs': 0, 'flat_pairs': 0, 'tilted_pairs': 0}
+    for run in runs:
+        harmonics.update(run.kind.harmonics(run.work))
     clamped = {run.kind.name: {b: counts.get(f'{run.kind.name}_clamped_{b}', 0)
                                for b in ('min', 'max')} for run in runs}
     return RenderStats(
@@ -420,8 +423,5 @@ def _stats(ctx, settings, runs, placed, grid, traced_rays, refined, timer,
         invalid_samples=counts.get('invalid_samples', 0),
         harmonics={
             'materials': ctx.materials.summary() if ctx.materials else [],
-            'order': radiance.kind.cache.order if radiance else 0,
-            'coefficients': hsh.count(ctx.materials.order) if glossy else 0,
-            'candidate_pairs': work_r.candidates,
-            'flat_pairs': work_r.flat, 'tilted_pairs': work_r.tilted},
+            'coefficients': hsh.count(ctx.materials.order) if glossy else 0, **harmonics},
         seconds=timer.seconds())

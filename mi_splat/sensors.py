@@ -107,6 +107,24 @@ def check_media(scene, shapes):
             "surface light only; render this scene with Mitsuba's volpath")
 
 
+def film_alpha(film) -> bool:
+    """Whether ``film`` has an alpha channel, the film refused with the
+    reason where the splat cannot develop into it: a ``specfilm``'s
+    channels are spectral bands, and the splat's light is RGB."""
+    if film.class_name() != 'HDRFilm':
+        raise NotImplementedError(
+            f'radiance_cache_splat: a {film.class_name()} cannot be developed into (the '
+            "records and the splat are RGB): use an 'hdrfilm' (any pixel_format)")
+    return mi.has_flag(film.flags(), mi.FilmFlags.Alpha)
+
+
+def sky_alpha(scene, hide_emitters: bool) -> bool:
+    """Whether a camera ray that escapes counts as opaque in the alpha
+    channel: as in Mitsuba's ``path``, where the scene has an environment
+    emitter the ray sees (``hide_emitters`` off)."""
+    return scene.environment() is not None and not hide_emitters
+
+
 def resolve(scene, sensor):
     """The sensor ``sensor`` names (an index into the scene's, or itself),
     refused with the reason where records cannot be projected onto it."""

@@ -8,6 +8,11 @@ threads cost ``path`` nothing but cost the splat's many short kernels 1.75x
 renders should run on one thread (a one-core machine, a one-core cluster
 worker) keeps 2 threads outside the plugin's renders, for Mitsuba's file
 I/O, and its renders run on one (:func:`rendering`).
+
+Only the processes that are the project's own call :func:`configure`: the
+command line (``python -m mi_splat``) and cluster workers.  Importing the
+package changes nothing: in a user's process Dr.Jit's thread count is the
+user's, and a render leaves it as it found it.
 """
 
 from __future__ import annotations

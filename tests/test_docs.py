@@ -27,3 +27,17 @@ def test_readme_parameter_table_names_the_documented_parameters():
 
 def test_readme_is_short():
     assert len(_readme().splitlines()) <= 160
+
+
+def test_requires_python_is_what_the_package_is_checked_on():
+    """``requires-python`` claims the lowest version CI runs the suite on
+    (this interpreter's), and every module parses for that version's
+    grammar (a Python 3.9 claim once hid code 3.9 cannot import)."""
+    import ast
+    import sys
+    claim = re.search(r'requires-python = ">=(\d+)\.(\d+)"', (ROOT / 'pyproject.toml').read_text())
+    lowest = (int(claim.group(1)), int(claim.group(2)))
+    assert lowest <= sys.version_info[:2]
+    assert lowest == (3, 11), 'CI runs 3.11: claim what it checks'
+    for path in (ROOT / 'mi_splat').rglob('*.py'):
+        ast.parse(path.read_text(), str(path), feature_version=lowest)

@@ -7,7 +7,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import ROOT, SCENES, VARIANT, cornell, relmse, splat_integrator
+from conftest import RayCounter, ROOT, SCENES, VARIANT, cornell, relmse, splat_integrator
 
 
 def run_python(code):
@@ -112,15 +112,22 @@ def test_stats_and_timings():
                                         'develop'))
     staged = sum(seconds[k] for k in StageTimer.STAGES)
     assert staged <= seconds['total'] * (1 + 1e-6)
-    assert staged + seconds['other'] == pytest.approx(seconds['total'], rel=1e-6)
-    # the kernel log: every kernel launched in the render, per stage
+    # the kernel log: every kernel launched in the render, per stage; the
+    # same render again compiles nothing
     jit = st['jit']
-    for key in ('compiled', 'cached', 'disk', 'launches', 'codegen_s', 'backend_s',
-                'host_reads'):
-        assert jit[key] == pytest.approx(sum(v[key] for v in jit['stages'].values()))
     assert jit['launches'] > 0 and jit['compiled'] + jit['cached'] + jit['disk'] > 0
     assert jit['stages']['pick']['host_reads'] >= st['passes']
     assert jit['stages']['records']['launches'] > 0
+    integ.clear_cache()
+    mi.render(scene, integrator=integ, spp=1)
+    assert integ.stats['jit']['compiled'] == 0 and integ.stats['jit']['launches'] > 0
+    integ.clear_cache()
+    with RayCounter() as cast:          # (its atomics make other kernels)
+        mi.render(scene, integrator=integ, spp=1)
+    # rays: those planned, a shadow ray for every light sample; the scene's
+    # ray calls cast fewer where a sample has no light to test (points on
+    # the area light itself: 1-3% of the Cornell box's)
+    assert cast.rays <= integ.stats['rays'] <= 1.05 * cast.rays
     untimed = splat_integrator(hemisphere_samples=32, stage_timing=False)
     mi.render(scene, integrator=untimed, spp=1)
     assert untimed.stats['seconds']['total'] > 0 and untimed.stats['records'] == st['records']

@@ -26,8 +26,10 @@ def test_chunks_cover_the_spp_in_order_with_fixed_seeds():
 
 def test_one_core_keeps_two_threads_for_mitsubas_exr_io(tmp_path):
     """On one core (``taskset``), Dr.Jit's default of one thread would hang
-    Mitsuba 3.9 in any EXR read or write: importing the plugin keeps 2
-    threads outside its renders, which run on one."""
+    Mitsuba 3.9 in any EXR read or write: the project's own processes
+    (``threads.configure``: the command line, cluster workers) keep 2
+    threads outside its renders, which run on one; importing the plugin
+    changes nothing."""
     import shutil
     import subprocess
     import sys
@@ -39,6 +41,8 @@ import drjit as dr, mitsuba as mi, numpy as np
 mi.set_variant({mi_variant()!r})
 import mi_splat
 from mi_splat import threads
+assert dr.thread_count() == 1 and threads._RENDER['threads'] is None
+threads.configure()
 assert dr.thread_count() == 2 and threads._RENDER['threads'] == 1
 mi.Bitmap(np.ones((300, 300, 3), np.float32)).write({str(tmp_path / 'x.exr')!r})
 seen = []
