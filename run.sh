@@ -4,7 +4,7 @@
 #   ./run.sh demo [ARGS]    render scenes/cornell_box.xml to out/cornell_box.{exr,png} and
 #                           out/cornell_box_vs_path.png (path at equal time)
 #                           (ARGS go to `python -m mi_splat render`, e.g. --res 1000)
-#   ./run.sh test [ARGS]    run the test suite (ARGS go to pytest)
+#   ./run.sh test [ARGS]    run the test suite in 2 processes (ARGS go to pytest)
 #   ./run.sh bench [ARGS]   run benchmarks/cornell_box.py
 #   ./run.sh notebooks      run the notebooks and save them with their outputs
 #   ./run.sh bench-table1   the paper's Table 1 (Sibenik, Sponza) re-measured
@@ -53,7 +53,10 @@ case "$cmd" in
     setup) setup ;;
     demo)  setup; exec .venv/bin/python -m mi_splat render scenes/cornell_box.xml --spp 16 \
                        --experimental weighting=smooth --compare -o out/cornell_box.exr "$@" ;;
-    test)  setup; exec .venv/bin/python -m pytest -q "$@" ;;
+    # (two test processes: a cold run is mostly LLVM compiling one kernel at a
+    # time, and two overlap on two cores: 548 s against 771 s from an empty
+    # kernel cache; MI_SPLAT_TEST_WORKERS=0 runs them in this process)
+    test)  setup; exec .venv/bin/python -m pytest -q -n "${MI_SPLAT_TEST_WORKERS:-2}" "$@" ;;
     bench) setup; exec .venv/bin/python benchmarks/cornell_box.py "$@" ;;
     notebooks) setup; exec .venv/bin/python notebooks/regenerate.py "$@" ;;
     bench-table1) setup; exec .venv/bin/python benchmarks/table1.py "$@" ;;

@@ -12,6 +12,8 @@ identities are read without touching the data: a mesh costs what its
 parameters do, whatever its size).
 """
 
+from __future__ import annotations
+
 import argparse
 import pathlib
 import statistics

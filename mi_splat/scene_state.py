@@ -22,9 +22,9 @@ detached, at no copy) until the next comparison, so that Dr.Jit cannot give
 a freed variable's index to a new value of the same parameter, and an
 in-place write into a held array (``dr.scatter``) makes a new variable instead
 of writing over the held one: both would hide an edit. The traversal is made
-once per scene; reading the identities costs about 2 us a parameter (12 ms
-for a scene of 3,000 shapes and 1,000 materials, 6,000 parameters; measured
-in ``docs/decisions/scene-edits.md``).
+once per scene; reading the identities costs about 4 us a parameter (23 ms
+for a scene of 3,000 shapes and 1,000 materials, 6,000 parameters;
+``benchmarks/scene_edits.py``, ``docs/decisions/scene-edits.md``).
 """
 
 from __future__ import annotations
@@ -54,14 +54,20 @@ def _role(node, hierarchy: dict) -> str:
 def _identity(value):
     """What tells one value of a parameter from another: its Dr.Jit
     variables (without their AD part: enabling gradients is no edit), or,
-    for a plain value, the value; and the reference to hold (or None)."""
+    for a plain value, the value."""
     ids = dr.detail.collect_indices(value)
     if ids:
-        return tuple(int(i) & _JIT_INDEX for i in ids), type(value)(dr.detach(value))
+        return tuple(int(i) & _JIT_INDEX for i in ids)
     try:
-        return ('value', np.asarray(value).tobytes()), None
+        return ('value', np.asarray(value).tobytes())
     except (TypeError, ValueError):
-        return ('value', repr(value)), None
+        return ('value', repr(value))
+
+
+def _hold(value):
+    """A reference to the variables of ``value`` that no write to the
+    parameter changes (a new array object, detached; no copy)."""
+    return type(value)(dr.detach(value)) if dr.is_array_v(value) else None
 
 
 @dataclass
@@ -91,22 +97,19 @@ class SceneState:
         self._entries = [(key, ptr, cpptype, node, _role(node, params.hierarchy))
                          for key, (ptr, cpptype, node, _) in params.properties.items()
                          if params.hierarchy[node][0] is not None]
-        self._tokens, self._held = self._read()
-
-    def _read(self):
-        tokens, held = {}, []
-        for key, ptr, cpptype, node, _ in self._entries:
-            value = ptr if cpptype is None else mi.get_property(ptr, cpptype, node)
-            tokens[key], ref = _identity(value)
-            if ref is not None:
-                held.append(ref)
-        return tokens, held
+        self._tokens, self._held = {}, {}
+        self.edits()
 
     def edits(self) -> Edits:
         """The parameters changed since the last call (or since the state
-        was made), each with its role."""
-        tokens, held = self._read()
-        changed = [(key, role) for key, _, _, _, role in self._entries
-                   if tokens[key] != self._tokens[key]]
-        self._tokens, self._held = tokens, held
+        was made), each with its role; the changed ones' variables held
+        anew."""
+        changed = []
+        for key, ptr, cpptype, node, role in self._entries:
+            value = ptr if cpptype is None else mi.get_property(ptr, cpptype, node)
+            token = _identity(value)
+            if token != self._tokens.get(key):
+                if key in self._tokens:
+                    changed.append((key, role))
+                self._tokens[key], self._held[key] = token, _hold(value)
         return Edits(changed)

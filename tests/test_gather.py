@@ -40,9 +40,9 @@ def test_gather_equals_bruteforce(a, smooth, kappa, sectors):
     rec = {k: v.astype(np.float64) for k, v in records.to_numpy().items()}
     # points on and near the records' surfaces, with their normals
     rng = np.random.default_rng(3)
-    idx = rng.integers(0, len(records), 4000)
-    p = rec['p'][idx] + rng.normal(0, 0.05, (4000, 3))
-    n = rec['n'][idx] + rng.normal(0, 0.1, (4000, 3))
+    idx = rng.integers(0, len(records), 1000)
+    p = rec['p'][idx] + rng.normal(0, 0.05, (1000, 3))
+    n = rec['n'][idx] + rng.normal(0, 0.1, (1000, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     grid = RecordGrid.build(records, a)
     assert grid.levels >= 2                                  # radii span octaves

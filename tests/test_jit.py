@@ -109,10 +109,12 @@ def test_traced_lobes_compile_nothing_at_another_seed():
     """A glass sphere (traced lobes, gathers of the records where they
     lead): after two renders, renders at other seeds compile no kernel (the
     records' grid cell size is an input)."""
-    from test_materials import sphere_scene
+    from test_materials import cornell_sphere_scene
     gc.collect()
-    scene = sphere_scene({'type': 'dielectric'})
-    integ = splat_integrator(max_depth=6, hemisphere_samples=64)
+    # (the glass sphere and depth of test_materials' glass test: its kernels,
+    # compiled there or here, serve both)
+    scene = cornell_sphere_scene({'type': 'dielectric'}, radius=0.3)
+    integ = splat_integrator(max_depth=8)
     compiled = []
     for seed in range(4):
         integ.clear_cache()
