@@ -18,7 +18,8 @@ import threading
 import drjit as dr
 import mitsuba as mi
 
-NAME = 'radiance_cache_splat'
+from . import PLUGIN_NAME as NAME
+from .scene_state import parameter_value
 
 NOT_NESTED = (
     f"{NAME} cannot be nested in another integrator ('aov', 'moment'): those ask it for "
@@ -53,8 +54,8 @@ def seed_value(seed) -> int:
         try:
             value = int(seed)
         except (TypeError, ValueError):
-            refuse(f'{NAME}: a seed is an integer, got {seed!r}', ValueError)
-        if value != seed:
+            value = None
+        if value is None or value != seed:
             refuse(f'{NAME}: a seed is an integer, got {seed!r}', ValueError)
     if not 0 <= value < 1 << 32:
         refuse(f'{NAME}: a seed is in [0, 2^32 - 1], got {value}', ValueError)
@@ -82,16 +83,10 @@ def check_call(integrator, frame):
     params = op.get('params')
     if params is not None:
         with dr.resume_grad():      # (the custom operation's eval suspends gradients)
-            asked = any(dr.grad_enabled(v) for v in _values(params))
+            asked = any(dr.grad_enabled(parameter_value(ptr, cpptype, node))
+                        for ptr, cpptype, node, _ in params.properties.values())
         if asked:
             refuse(NOT_DIFFERENTIABLE)
-
-
-def _values(params):
-    """The values of a ``mi.SceneParameters`` (read without marking them as
-    read, which ``params[key]`` does)."""
-    for ptr, cpptype, node, _ in params.properties.values():
-        yield ptr if cpptype is None else mi.get_property(ptr, cpptype, node)
 
 
 class LoadSite:

@@ -173,6 +173,7 @@ class Output:
         """The (H, W, C + 1) image, the weight channel included."""
         return mi.TensorXf(self.data, shape=(self.h, self.w, self.C))
 
+
 def split_layers(image, names, alpha: bool = False) -> dict:
     """NumPy (H, W, C) images per layer of an image of the layers ``names``
     (:meth:`Output.tensor` without its weight channel)."""

@@ -472,7 +472,7 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         if self._binds and key == self._scene_key:
             self.context.scene = scene
             return self.context
-        rebuild = {'routing', 'materials'}
+        remake, keep_materials = True, False      # (the context; its BSDF tables)
         if self._state is None:
             given = len(self.cache) + len(self.radiance_cache) > 0
             self._state = SceneState(scene)
@@ -490,18 +490,17 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
                 self.reuse = {'kept': True, 'edited': edited, 'reason': (
                     f'only the sensor was edited ({edits.describe()}): records are in world '
                     'space' if edited else 'no parameter of the scene was edited')}
-                rebuild = set()
+                remake = False
             else:
                 self.reuse = {'kept': False, 'edited': edited,
                               'reason': f'edited: {edits.describe()}'}
-                roles = {role for _, role in edits.keys}
-                if not roles & {'bsdf', 'scene'}:
-                    rebuild.discard('materials')    # (tables of BSDFs no edit touched)
+                # (BSDF tables no edit touched are kept)
+                keep_materials = not {role for _, role in edits.keys} & {'bsdf', 'scene'}
         if not self.reuse['kept']:
             self.clear_cache()
-        if self.context is None or rebuild:
-            self.context = self._context(scene, shapes, None if 'materials' in rebuild
-                                         else self.context.materials)
+        if self.context is None or remake:
+            self.context = self._context(scene, shapes, self.context.materials
+                                         if keep_materials else None)
         self.context.scene = scene
         self._scene_key, self._scene_shapes = key, shapes
         return self.context

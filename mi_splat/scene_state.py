@@ -51,6 +51,12 @@ def _role(node, hierarchy: dict) -> str:
     return 'scene'
 
 
+def parameter_value(ptr, cpptype, node):
+    """The value of one entry of ``mi.SceneParameters.properties`` (read
+    without marking it as read, which ``params[key]`` does)."""
+    return ptr if cpptype is None else mi.get_property(ptr, cpptype, node)
+
+
 def _identity(value):
     """What tells one value of a parameter from another: its Dr.Jit
     variables (without their AD part: enabling gradients is no edit), or,
@@ -106,7 +112,7 @@ class SceneState:
         anew."""
         changed = []
         for key, ptr, cpptype, node, role in self._entries:
-            value = ptr if cpptype is None else mi.get_property(ptr, cpptype, node)
+            value = parameter_value(ptr, cpptype, node)
             token = _identity(value)
             if token != self._tokens.get(key):
                 if key in self._tokens:
