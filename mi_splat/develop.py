@@ -32,9 +32,10 @@ from . import jit
 # glossy part (radiance records and traced lobes); 'irradiance' the
 # normalised irradiance splat buffer; 'weight' the sum of record weights;
 # 'records' record centres projected to pixels, counted (per pixel, not
-# developed from samples).
+# developed from samples); 'albedo' and 'normal' the G-buffer's diffuse
+# reflectance and shading normal (the denoiser's guides, mi_splat.denoiser).
 LAYERS = {'rgb': 3, 'direct': 3, 'indirect': 3, 'glossy': 3, 'irradiance': 3,
-          'weight': 1, 'records': 1}
+          'weight': 1, 'records': 1, 'albedo': 3, 'normal': 3}
 RAY_LAYERS = ('rgb', 'direct')   # the layers the direct light's own rays add to
 
 
@@ -42,6 +43,17 @@ def width(name: str, alpha: bool = False) -> int:
     """Channels layer ``name`` takes in a developed image (``rgb`` one more
     with the film's alpha)."""
     return LAYERS[name] + (1 if name == 'rgb' and alpha else 0)
+
+
+def offsets(names, alpha: bool = False) -> dict:
+    """The channel of each layer's first component in an output of the
+    layers ``names`` (:class:`Output`: the film's weight channel after the
+    RGB(A) channels)."""
+    at, c = {}, 0
+    for n in names:
+        at[n] = c + (1 if c >= (4 if alpha else 3) else 0)
+        c += width(n, alpha)
+    return at
 
 
 def channel_names(name: str) -> list:
@@ -65,11 +77,7 @@ class Output:
         self.base = 4 if alpha else 3
         self.C = sum(width(n, alpha) for n in self.names) + 1
         self.data = dr.zeros(mi.Float, self.w * self.h * self.C)
-        # channel of each layer's first component in the output
-        self.at, c = {}, 0
-        for n in self.names:
-            self.at[n] = c + (1 if c >= self.base else 0)
-            c += width(n, alpha)
+        self.at = offsets(self.names, alpha)
 
     def channels(self, layers: dict, gb) -> list:
         """(output channel, value) of every per-sample channel of ``layers``."""

@@ -44,8 +44,8 @@ class Stratification:
 class RecordPoints:
     """Where records are to be computed: position, shading normal, geometric
     normal (for ray offsets) and the pixel footprint at that point; ``R``,
-    when given, fixes the records' radii instead of the harmonic-mean
-    distance of their rays (recomputing a cache with more rays at the same
+    when given, fixes the records' radii instead of the rule of their rays
+    (recomputing a cache with more rays at the same
     records, as the error budget does)."""
     p: mi.Point3f
     n: mi.Vector3f
@@ -107,6 +107,7 @@ class RecordSettings:
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront
     grazing_bound: float = 0.0  # R_k <= this x the nearest hit below 45 degrees (0: none)
     sector_bound: float = 0.0   # the same per azimuth sector, after the clamps (0: none)
+    hessian_scale: float = 2.5  # irradiance records' R_k in Hessian lengths sqrt(2 E / lambda)
 
 
 def chunked(points, settings, kind, compute, seed: int, counters=None, tag: str = ''):
@@ -252,18 +253,23 @@ def soft_nearest(sum_rp):
     return dr.select(sum_rp > 0, dr.power(dr.maximum(sum_rp, 1e-30), -1.0 / GRAZING_P), dr.inf)
 
 
-def record_radius(inv_r_sum, count, grazing_sum, points, settings, accuracy, counters, live,
-                  tag, grazing=True):
-    """R_k of records of either kind from their rays: the harmonic mean
-    distance ``count / sum 1/r`` (Ward 1988), at most ``grazing_bound``
+def harmonic_mean(inv_r_sum, count):
+    """Ward's (1988) harmonic mean distance ``count / sum 1/r`` of a record's
+    rays (escaped rays count 1/r = 0; none hit: inf): radiance records' R_k."""
+    return dr.select(inv_r_sum > 0, jit.one(mi.Float, float(count)) / inv_r_sum, dr.inf)
+
+
+def record_radius(R, grazing_sum, points, settings, accuracy, counters, live, tag,
+                  grazing=True):
+    """R_k of records of either kind from their rule's radius ``R``
+    (irradiance records: their Hessian length; radiance records: the
+    harmonic mean distance, :func:`harmonic_mean`), at most ``grazing_bound``
     times the soft nearest of the hits below 45 degrees' elevation
     (``grazing_sum``: the sum of their :func:`grazing_term`), so that an
     open floor's record stops short of the contact lines it hardly sees,
     then clamped to the screen-space bounds (the clamps counted in
     ``counters`` as ``<tag>_clamped_min`` / ``_max`` where ``live``)."""
-    v = jit.values(mi.Float, count=float(count), grazing=settings.grazing_bound,
-                   accuracy=accuracy)
-    R = dr.select(inv_r_sum > 0, v.count / inv_r_sum, dr.inf)
+    v = jit.values(mi.Float, grazing=settings.grazing_bound, accuracy=accuracy)
     if settings.grazing_bound > 0 and grazing:
         R = dr.minimum(R, v.grazing * soft_nearest(grazing_sum))
     if points.R is None and counters is not None:

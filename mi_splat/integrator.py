@@ -18,6 +18,7 @@ import numpy as np
 
 from . import calls, develop, gbuffer, jit, sensors, settings as params, splat, threads
 from .brdf import GlossyMaterials
+from . import denoiser
 from .develop import to_film
 from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings, Stratification
@@ -48,8 +49,9 @@ _BODY = r"""
     2. the records already in the cache are splatted (Algorithm 1) onto a
        per-sample splat buffer of weighted irradiance and weights;
     3. placement passes add records where no record meets Eq. (3), compute
-       them by stratified hemisphere sampling (irradiance, harmonic-mean
-       distance, rotational and translational gradients) and splat them;
+       them by stratified hemisphere sampling (irradiance, rotational and
+       translational gradients, and a radius from the irradiance's second
+       derivative) and splat them;
     4. the buffer is normalised (Eq. 1), multiplied by the diffuse
        reflectance, and combined with direct light (emitter and BSDF
        sampling with MIS) and visible emission.
@@ -109,7 +111,8 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         self.record_settings = RecordSettings(
             strat=self.strat, min_radius=s.min_radius, max_radius=s.max_radius,
             extra_bounces=1 if extra != 0 else 0,
-            grazing_bound=s.grazing_bound, sector_bound=s.sector_bound)
+            grazing_bound=s.grazing_bound, sector_bound=s.sector_bound,
+            hessian_scale=s.hessian_scale)
         self.cache = RecordCache()
         self.radiance_cache = RadianceCache()
         self.context = None          # the bound scene's SceneContext (see bound)
@@ -165,13 +168,16 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         film = sensor.film()
         alpha = sensors.film_alpha(film)
         names = ('rgb',) + self.settings.aov_layers
-        sensors.check_memory(sensor, spp, self.settings.band_samples, names, alpha)
+        guides = self._guides(names)
+        sensors.check_memory(sensor, spp, self.settings.band_samples, names + guides, alpha)
         with self._rendering(scene) as (ctx, timer, log):
-            if not self.settings.aov_layers and not self._served(ctx):
+            if names + guides == ('rgb',) and not self._served(ctx):
                 return self._render_by_path(ctx, sensor, seed, spp, timer, log)
             film.prepare(self._channels())
-            data = [self._render_views(ctx, sensor, seed, spp, names, alpha, timer, log=log)]
+            data = self._render_views(ctx, sensor, seed, spp, names + guides, alpha, timer,
+                                      log=log)
             timer = StageTimer(True, log)
+            data = [self._denoised(data, names, guides, alpha, timer)]
             with timer('develop'):
                 # (evaluated: no work is left lazy; the parameter 'develop' hides the module)
                 image = to_film(film, data)
@@ -198,15 +204,34 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
         names = tuple(names)
         if 'rgb' not in names:
             names = ('rgb',) + names
-        sensors.check_memory(sensor, spp, self.settings.band_samples, names, False)
+        guides = self._guides(names)
+        sensors.check_memory(sensor, spp, self.settings.band_samples, names + guides, False)
         with self._rendering(scene) as (ctx, timer, log):
-            data = self._render_views(ctx, sensor, seed, spp, names, False, timer,
+            data = self._render_views(ctx, sensor, seed, spp, names + guides, False, timer,
                                       max_new_records, log)
             timer = StageTimer(True, log)
+            data = self._denoised(data, names, guides, False, timer)
             with timer('develop'):
                 image = np.delete(np.array(data), 3, axis=-1)   # (the film's weight channel)
             self._finish(timer, log)
         return develop.split_layers(image, names)
+
+    def _guides(self, names) -> tuple:
+        """The guide layers ``denoise`` adds to the layers ``names`` (those
+        not asked for already)."""
+        return tuple(g for g in denoiser.GUIDES if g not in names) if self.settings.denoise \
+            else ()
+
+    def _denoised(self, data, names, guides, alpha, timer):
+        """The (H, W, C + 1) output ``data`` of the layers ``names +
+        guides``, its RGB denoised where ``denoise`` is set (timed as the
+        stage ``'denoise'``), without the ``guides`` layers."""
+        if not self.settings.denoise:
+            return data
+        with timer('denoise'):
+            image = denoiser.denoise_image(np.array(data), develop.offsets(names + guides, alpha))
+            keep = image.shape[-1] - sum(develop.width(g) for g in guides)
+            return mi.TensorXf(np.ascontiguousarray(image[..., :keep]))
 
     @contextmanager
     def _rendering(self, scene):
@@ -289,8 +314,9 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _finish(self, timer, log):
         """Add the development's seconds and the kernel log to the stats."""
         seconds = dict(self.stats['seconds'])
-        seconds['develop'] = timer.acc['develop']
-        seconds['total'] += timer.acc['develop']
+        for stage in ('denoise', 'develop'):
+            seconds[stage] = timer.acc[stage]
+            seconds['total'] += seconds[stage]
         seconds['other'] = max(0.0, seconds['total'] - sum(
             v for k, v in seconds.items() if k not in ('total', 'other')))
         self.stats['seconds'] = seconds

@@ -1,5 +1,5 @@
-"""Irradiance records: first-bounce irradiance, harmonic-mean distance and
-gradients from stratified cosine-distributed hemisphere rays.
+"""Irradiance records: first-bounce irradiance, radius and gradients from
+stratified cosine-distributed hemisphere rays.
 
 The radiance a sample brings is the *direct* light reflected at its hit
 point (next-event estimation): the record then holds first-bounce indirect
@@ -8,9 +8,15 @@ environment where it escapes, see :mod:`mi_splat.lights`) is added: the
 direct-light stage leaves those emitters to the records.  Other emission at
 the hit is not counted: direct lighting accounts for it.
 
-From the same samples come the harmonic-mean distance ``R_k`` and the
-rotational and translational gradients (Ward and Heckbert 1992), so that
-Eq. (8) can extrapolate a record to nearby points.  Per chunk of records,
+From the same samples come the rotational and translational gradients
+(Ward and Heckbert 1992), so that Eq. (8) can extrapolate a record to
+nearby points, and the size of the irradiance's second derivative in the
+tangent plane, lambda, which sets ``R_k`` (:func:`_hessian_length`): with
+gradients the extrapolation's error is second order, |x^T H x| / 2, so
+where the light curves records are small and where it is flat they are
+large, whatever the distance to the geometry (Ward's harmonic mean distance,
+the paper's rule, sees geometry only; radiance records keep it; the two
+measured in docs/decisions/radius-rules.md).  Per chunk of records,
 one wavefront of ``K * M * N`` lanes traces the rays
 (:func:`mi_splat.hemisphere.trace`); then one lane per record walks its
 ``N`` azimuth columns and, in each, up its ``M`` rings
@@ -95,8 +101,8 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
 
     # --------------------------- Record fields ---------------------------
     E = mi.Color3f(sums.E) * v.pi_over_count
-    R = record_radius(sums.inv_r, M * N, sums.grazing, points, settings, accuracy,
-                      counters, live, tag)
+    R = record_radius(_hessian_length(sums.hessian, mi.luminance(E), v.pi_over_count, settings),
+                      sums.grazing, points, settings, accuracy, counters, live, tag)
     counters.add(f'{tag}_hits', sums.hits, live)
     grad_r = sums.grad_r
     grad_t = sums.grad_t
@@ -116,6 +122,24 @@ def _compute_chunk(scene, routing, points, settings, accuracy, seed, path_integr
     return records, per_hit
 
 
+def _hessian_length(h, Y, pi_over_count, settings):
+    """``hessian_scale`` x sqrt(2 Y / lambda): the distance at which the
+    first-order extrapolation's error |x^T H x| / 2 reaches the record's
+    irradiance (luminance ``Y``), lambda the estimate of H's largest
+    eigenvalue in size from the walk's sums ``h`` = (xx, xy, yy, walls):
+    the patches' 2 x 2 Hessian (times pi / S, as E) in size, plus the walls'
+    bound.  Against the exact Hessian of a floor under a black disk in a
+    uniform sky it is within a factor of 3 over occluders whose curvature
+    differs by 140x, and larger (smaller records) for occluders small against
+    their distance (tests/test_hemisphere.py); the patches alone, whose
+    terms cancel at a disk's rim, were 50x too small there.  A record that
+    sees uniform light everywhere has lambda = 0: its R_k is the clamps'."""
+    xx, xy, yy = (c * pi_over_count for c in h[:3])
+    lam = 0.5 * dr.abs(xx + yy) + dr.sqrt(0.25 * dr.square(xx - yy) + dr.square(xy)) + h[3]
+    return jit.one(mi.Float, settings.hessian_scale) * dr.sqrt(
+        2.0 * dr.maximum(Y, 0.0) / dr.maximum(lam, 1e-20))
+
+
 def _ring_tan(j, M):
     """The mean of tan(theta) over ring j of M cosine-distributed rings
     (sin^2 theta uniform in [j / M, (j + 1) / M]): M (F((j + 1) / M) - F(j / M)),
@@ -132,7 +156,7 @@ class RecordSums:
     E: mi.Color3f           # the cells' radiance (times pi / (M N): the irradiance)
     grad_r: mi.Matrix3f     # rotational gradient terms, a row per channel
     grad_t: mi.Matrix3f     # translational gradient terms (Ward and Heckbert 1992)
-    inv_r: mi.Float         # sum of 1 / r (escaped rays: 0): the harmonic mean's
+    hessian: tuple          # the Hessian's terms (luminance): patches' xx, xy, yy; walls' bound
     grazing: mi.Float       # sum of grazing_term(r) over the rings below 45 degrees
     hits: mi.UInt32         # rays that hit a surface
 
@@ -140,7 +164,7 @@ class RecordSums:
 @dr.syntax
 def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_columns):
     """Per record (one lane each): the sums over its M x N cells of the
-    irradiance, inverse distances, rotational and translational gradient
+    irradiance, rotational and translational gradient terms and Hessian
     terms (:class:`RecordSums`; the grazing sum over the rings with
     sin^2 theta >= 1/2).
 
@@ -168,8 +192,9 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
     E = mi.Color3f(0.0)
     gr = dr.zeros(mi.Matrix3f, K)
     gt = dr.zeros(mi.Matrix3f, K)
-    inv_r = mi.Float(0.0)
     inv_rp_low = mi.Float(0.0)
+    hxx, hxy, hyy = mi.Float(0.0), mi.Float(0.0), mi.Float(0.0)
+    occ = mi.Float(0.0)
     hits = mi.UInt32(0)
     sector_sum = mi.Float(0.0)       # (by_columns: the current sector's grazing sum)
     sector = mi.UInt32(0)            # (otherwise: the next sector to write)
@@ -185,8 +210,9 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
         cE = mi.Color3f(0.0)
         cgr = dr.zeros(mi.Matrix3f, K)
         cgt = dr.zeros(mi.Matrix3f, K)
-        c_inv_r = mi.Float(0.0)
         c_inv_rp_low = mi.Float(0.0)
+        chxx, chxy, chyy = mi.Float(0.0), mi.Float(0.0), mi.Float(0.0)
+        cocc = mi.Float(0.0)
         L_prev = mi.Color3f(0.0)
         r_prev = mi.Float(dr.inf)
         j = mi.UInt32(0)
@@ -196,7 +222,7 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
             r_j = dr.gather(mi.Float, r, idx)
             L_km = dr.gather(mi.Color3f, L, base + j * N + km)
             r_km = dr.gather(mi.Float, r, base + j * N + km)
-            _, _, sin_p, cos_p = cell_direction(j, k, jitter(idx, seed_u), Mf, Nf)
+            sin_t, _, sin_p, cos_p = cell_direction(j, k, jitter(idx, seed_u), Mf, Nf)
 
             jf = mi.Float(j)
             sin_lo, cos_lo = dr.sqrt(jf / Mf), dr.safe_sqrt(1.0 - jf / Mf)   # theta_{j-}
@@ -205,9 +231,10 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
             # cells' projected solid angle as the walls between neighbouring
             # cells move, with the nearer of the two wall distances
             # (occlusion-aware); no wall below the first ring (j = 0).
-            w_theta = dr.select(j > 0, two_pi_n * sin_lo * dr.square(cos_lo)
-                                / dr.maximum(dr.minimum(r_j, r_prev), 1e-7), 0.0)
-            w_phi = (sin_hi - sin_lo) / dr.maximum(dr.minimum(r_j, r_km), 1e-7)
+            r_theta = dr.maximum(dr.minimum(r_j, r_prev), 1e-7)
+            r_phi = dr.maximum(dr.minimum(r_j, r_km), 1e-7)
+            w_theta = dr.select(j > 0, two_pi_n * sin_lo * dr.square(cos_lo) / r_theta, 0.0)
+            w_phi = (sin_hi - sin_lo) / r_phi
             cgt += _outer((L_j - L_prev) * w_theta, u_k) + _outer((L_j - L_km) * w_phi, v_km)
             # Rotational gradient: derivative of the cosine-weighted integral under
             # a rotation of the normal, with the cosine-distributed samples:
@@ -218,8 +245,27 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
             # record a gradient 3,500 times its irradiance (docs/measurements.md)
             v_phi = _frame_vector(frame, -sin_p, cos_p)
             cgr += _outer(L_j * (pi_s * _ring_tan(jf, Mf)), v_phi)
+            # Translational Hessian of the irradiance (its size sets R_k,
+            # _hessian_length), two parts.  Patches: the cell as a patch
+            # facing the record, L cos(theta) cos(theta') dA / |y - x|^2,
+            # whose second derivative in the tangent plane at x = 0 is its
+            # irradiance times (16 w_t w_t^T - 4 I) / r^2 (w_t the ray's
+            # tangent part; summed over a sphere of uniform radiance the terms
+            # cancel, as the Hessian of E does there), at the nearest of the
+            # cell's and its neighbours' distances.  Walls: the motion of the
+            # walls of the gradient above, to second order: each wall's term
+            # once more over its distance, in size (a bound: around an
+            # occluder's rim these add up where the patches' cancel).
+            Y_j = mi.luminance(L_j)
+            cocc += (dr.abs(Y_j - mi.luminance(L_prev)) * w_theta / r_theta
+                     + dr.abs(Y_j - mi.luminance(L_km)) * w_phi / r_phi)
+            r_h = dr.minimum(r_j, dr.minimum(r_prev, r_km))
+            y_h = Y_j * dr.rcp(dr.square(dr.maximum(r_h, 1e-7)))
+            wx, wy = sin_t * cos_p, sin_t * sin_p
+            chxx += y_h * (16.0 * wx * wx - 4.0)
+            chxy += y_h * (16.0 * wx * wy)
+            chyy += y_h * (16.0 * wy * wy - 4.0)
             cE += L_j
-            c_inv_r += dr.rcp(r_j)                 # escaped rays: 1 / inf = 0
             c_inv_rp_low += dr.select(j >= nv.low, grazing_term(r_j), 0.0)
             hits += dr.select(dr.isfinite(r_j), 1, 0)
             L_prev = L_j
@@ -229,8 +275,11 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
         E += cE
         gr += cgr
         gt += cgt
-        inv_r += c_inv_r
         inv_rp_low += c_inv_rp_low
+        hxx += chxx
+        hxy += chxy
+        hyy += chyy
+        occ += cocc
         if near is not None:
             if by_columns:
                 # columns of sector k SECTORS / N: written after its last
@@ -248,4 +297,5 @@ def _record_sums(points, L, r, M_host, N_host, seed_u, near, sector_bound, by_co
                     sector += 1
         k += 1
 
-    return RecordSums(E=E, grad_r=gr, grad_t=gt, inv_r=inv_r, grazing=inv_rp_low, hits=hits)
+    return RecordSums(E=E, grad_r=gr, grad_t=gt, hessian=(hxx, hxy, hyy, occ),
+                      grazing=inv_rp_low, hits=hits)

@@ -93,7 +93,7 @@ class StageTimer:
     ``'other'``)."""
 
     STAGES = ('tables', 'gbuffer', 'pick', 'records', 'splat', 'radiance_records',
-              'radiance_splat', 'direct', 'traced', 'compose', 'develop')
+              'radiance_splat', 'direct', 'traced', 'compose', 'denoise', 'develop')
 
     def __init__(self, sync: bool = True, log=None):
         self.sync, self.log = sync, log
@@ -249,7 +249,8 @@ def render_samples(ctx: SceneContext, kinds: list, settings, sensor, sampler, gr
     for run in runs:
         run.release()
     del target
-    gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole', 'rho', 'valid', 'mat')
+    gb = gb.keep('pos', 'hit', 'weight', 'o', 'd', 'traced', 'whole', 'rho', 'valid', 'mat',
+                 *(('n',) if 'normal' in output.names else ()))
 
     with timer('direct'):
         Ld = _direct(ctx, settings, sensor, grid, seed, counters)
@@ -367,6 +368,10 @@ def _compose(gb, cached, Ld, Lt, names) -> dict:
     layers = {'rgb': direct_light + indirect * gb.weight, 'direct': direct_light,
               'indirect': indirect * gb.weight, 'glossy': glossy * gb.weight,
               **{k: cached[k] for k in ('irradiance', 'weight') if k in cached}}
+    if 'albedo' in names:
+        layers['albedo'] = gb.rho
+    if 'normal' in names:
+        layers['normal'] = dr.select(gb.hit, gb.n, 0.0)
     return {k: v for k, v in layers.items() if k == 'rgb' or k in names}
 
 

@@ -19,7 +19,7 @@ import mitsuba as mi
 
 from . import hsh, jit
 from .hemisphere import (RecordPoints, RecordSettings, chunked, gradient_scale, grazing_term,
-                         jitter, record_radius, trace)
+                         harmonic_mean, jitter, record_radius, trace)
 from .lights import LightRouting
 from .records import RadianceRecordSet
 
@@ -169,7 +169,7 @@ def _radiance_chunk(scene, routing, points, settings, order, accuracy, seed, pat
     for src, dst in ((lam, lam0), (g_s, gs0), (g_t, gt0)):
         dr.scatter(dst, src, rec, first)
     dr.eval(sums, lam0, gs0, gt0, lam, g_s, g_t)
-    R = record_radius(dr.gather(mi.Float, sums, dr.arange(mi.UInt32, K) * 2), M * N,
+    R = record_radius(harmonic_mean(dr.gather(mi.Float, sums, dr.arange(mi.UInt32, K) * 2), M * N),
                       dr.gather(mi.Float, sums, dr.arange(mi.UInt32, K) * 2 + 1), points,
                       settings, accuracy, counters, live, tag)
     # Gradient limit, the constant coefficient standing for the irradiance:

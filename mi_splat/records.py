@@ -8,7 +8,7 @@ field     type         meaning
 ``p``     Point3f      record position p_k
 ``n``     Vector3f     shading normal n_k (facing the side the record was seen from)
 ``E``     Color3f      first-bounce indirect irradiance E_k (W/m^2, RGB)
-``R``     Float        harmonic-mean distance R_k, clamped in screen space
+``R``     Float        radius R_k (Hessian length), clamped in screen space
 ``grad_r`` Matrix3f    rotational gradient; row c is the gradient of channel c
 ``grad_t`` Matrix3f    translational gradient; row c is the gradient of channel c
 ``near``  SECTORS x    optional (``sector_bound``): the reach toward each of

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import mitsuba as mi
 import numpy as np
 
-from . import hsh, lights
+from . import denoiser, hsh, lights
 from .records import SECTORS
 
 # min_radius='auto': this many pixels at a film of 1000 x 1000, scaled by the
@@ -59,7 +59,8 @@ def min_radius_pixels(value, film_size) -> float:
     return MIN_RADIUS_AT_1000 * math.sqrt(side / 1000.0)
 
 
-AOV_LAYERS = ('direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records')
+AOV_LAYERS = ('direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records', 'albedo',
+              'normal')
 
 
 @dataclass(frozen=True)
@@ -206,6 +207,17 @@ PARAMETERS = (
         "wall foot in the directions where it saw one, and keeps its reach in the "
         "others (where ``grazing_bound`` shrinks it in all). Against the light that "
         "records held at ``min_radius`` leak across thin occluders. 0 turns it off.")),
+    Param('hessian_scale', float, 2.5, lo=0.0, lo_open=True, doc=(
+        "Irradiance records' R_k in units of their Hessian length sqrt(2 E / lambda), "
+        "lambda the largest second derivative of the record's irradiance (luminance) in "
+        "its tangent plane, estimated from its rays (``mi_splat.irradiance_records``): "
+        "the distance at which the first-order extrapolation of Eq. (8) errs by "
+        "|x^T H x| / 2 = E, so that the reach a R_k errs by about (a x this)^2 of E. "
+        "Records shrink where the light curves (shadows of indirect light, bright "
+        "patches, occluders' edges) and grow where it is flat, whatever the distance to "
+        "the geometry (Ward's harmonic mean distance, the paper's rule, which radiance "
+        "records keep). The default was chosen on time x error at 1000^2 (Cornell box) "
+        "and 512^2 (sun-and-sky Sponza) (docs/decisions/radius-rules.md).")),
     Param('max_radius', float, 64.0, lo='min_radius', doc=(
         "Largest splat radius a R_k in pixels; it keeps open regions from being covered "
         "by a few blotchy records.")),
@@ -310,7 +322,17 @@ PARAMETERS = (
         "``direct`` (visible emission and direct light), ``indirect`` (the cached "
         "bounce), ``glossy`` (its glossy part), ``irradiance`` (the normalised splat "
         "buffer), ``weight`` (the sum of record weights), ``records`` (record centres "
-        "per pixel). Three-channel layers are named ``<layer>.R/G/B``.")),
+        "per pixel), ``albedo`` and ``normal`` (the G-buffer's diffuse reflectance and "
+        "shading normal, pixel means: a denoiser's guides). Three-channel layers are "
+        "named ``<layer>.R/G/B``.")),
+    Param('denoise', bool, False, doc=(
+        "Denoise the image with Intel Open Image Denoise (``pip install "
+        "'mi_splat[denoise]'``; without it the plugin refuses at load), guided by the "
+        "G-buffer's own albedo and normals (no render of guides): the direct light and "
+        "traced lobes are per-pixel Monte Carlo, the cached light is smooth. Off by "
+        "default: at the charts' defaults it wins only where those parts' noise "
+        "outweighs the denoiser's time (docs/decisions/splat-denoising.md); "
+        "``stats['seconds']['denoise']`` is its time.")),
 )
 
 
@@ -318,7 +340,8 @@ PARAMETERS = (
 # internal settings: levers chosen on the charts (their defaults are the
 # charts' winners) and switches that tests and benchmarks compare, set only
 # through the one documented parameter ``experimental`` ("name=value, ...").
-EXPERIMENTAL = ('min_radius', 'max_radius', 'grazing_bound', 'sector_bound', 'normal_weight',
+EXPERIMENTAL = ('min_radius', 'max_radius', 'grazing_bound', 'sector_bound', 'hessian_scale',
+                'normal_weight',
                 'gradients', 'weighting', 'placement', 'min_cell', 'max_passes',
                 'direct_supersampling', 'direct_refine', 'trace_samples', 'hsh_order',
                 'max_hsh_order', 'chain_gather', 'band_samples', 'stage_timing')
@@ -341,7 +364,12 @@ def _check_both_direct_strategies(v):
                          "cannot both be 0")
 
 
-CHECKS = (_check_both_direct_strategies,)   # rules over several parameters
+def _check_denoiser(v):
+    if v['denoise']:
+        denoiser.require()
+
+
+CHECKS = (_check_both_direct_strategies, _check_denoiser)   # rules over several parameters
 
 
 def _field_type(p: Param):

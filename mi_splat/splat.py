@@ -32,7 +32,11 @@ from .records import SECTORS, RecordSet
 
 TILE = 16                 # tile edge in pixels
 W_MAX = 1e4               # weight cap: Eq. (2) is infinite at p = p_k, n = n_k
-BEHIND_TOLERANCE = 0.05   # fraction of a R_k a record may lie in front of p
+# Fraction of a R_k a record may lie in front of the tangent plane at p (Ward's
+# behind test): at 0.05 the Cornell box's ceiling seen through the 1-cm gap
+# above its light took the light's records (83% of a near-converged render's
+# error at 512^2; docs/decisions/radius-rules.md)
+BEHIND_TOLERANCE = 0.02
 FILL_TILES = (16, 64)     # tile sizes (pixels) of the hole-filling estimate
 # Plain atomics: on the LLVM backend 'Auto' makes per-thread copies of the
 # whole buffer for every splat call (docs/measurements.md, Small images)

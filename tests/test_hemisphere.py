@@ -141,10 +141,11 @@ def test_recomputed_records_keep_their_reach():
 
 
 def test_harmonic_mean_distance_under_a_ceiling():
-    """A record on a floor under a ceiling at height 1: R_k is the harmonic
-    mean distance, r = h / cos(theta) under cosine-distributed rays, so
-    1 / E[cos] = 3 / 2 (analytic)."""
-    expected = 1.5
+    """A radiance record on a floor under a ceiling at height 1: R_k is the
+    harmonic mean distance (Ward 1988; irradiance records use their Hessian
+    length instead), r = h / cos(theta) under its equal-solid-angle rays, so
+    1 / E[cos] = 2 (analytic)."""
+    expected = 2.0
     scene = mi.load_dict({
         'type': 'scene',
         'ceiling': {'type': 'rectangle',
@@ -154,7 +155,7 @@ def test_harmonic_mean_distance_under_a_ceiling():
     settings = RecordSettings(Stratification(32, 64), min_radius=1e-6, max_radius=1e6)
     pts = RecordPoints(mi.Point3f(0, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 1, 0),
                        mi.Float(1.0))
-    R = compute_records(scene, pts, settings, 1.0, seed=3)[0].to_numpy()['R'][0]
+    R = compute_radiance_records(scene, pts, settings, 2, 1.0, seed=3)[0].to_numpy()['R'][0]
     assert R == pytest.approx(expected, rel=2e-3)
 
 
@@ -241,3 +242,57 @@ def test_rotational_gradient_stays_bounded_at_the_horizon():
     rec = compute_records(scene, pts, settings, 1.0, seed=11)[0].to_numpy()
     ratio = np.linalg.norm(rec['grad_r'][:, 0], axis=1) / rec['E'][:, 0]
     assert np.all(ratio < 0.1), ratio.max()          # (the rays' own tan: 0.53)
+
+
+def _disk_shadow_irradiance(x, centre, radius, height):
+    """Irradiance at floor point ``x`` (2D) under a unit uniform sky with a
+    black disk (``centre``, ``radius``) parallel to the floor at ``height``:
+    pi (1 - F), F the view factor from a floor element to the disk (the
+    closed form for a parallel disk off its axis, offset a:
+    F = (1 - (h^2 + a^2 - rho^2) / sqrt((h^2 + a^2 + rho^2)^2 - 4 rho^2 a^2)) / 2)."""
+    a2, h2, r2 = np.sum((np.asarray(x) - centre) ** 2), height ** 2, radius ** 2
+    F = 0.5 * (1 - (h2 + a2 - r2) / np.sqrt((h2 + a2 + r2) ** 2 - 4 * r2 * a2))
+    return np.pi * (1 - F)
+
+
+@pytest.mark.parametrize('centre, radius, height, upper', [
+    ((0.0, 0.0), 0.5, 1.0, 3),       # overhead: the shadow's centre, curvature only
+    ((1.0, 0.0), 0.5, 0.5, 3),       # beside: gradient and curvature
+    ((0.6, 0.0), 0.5, 0.2, 3),       # near the edge of a low occluder (lambda 34)
+    ((2.0, 0.0), 1.0, 0.3, 3),       # far beside a low one (lambda 0.24)
+    ((0.0, 0.0), 0.2, 1.0, 20)])     # small and far: the walls' bound over-estimates
+def test_hessian_length_follows_the_irradiance_curvature(centre, radius, height, upper):
+    """``radius='hessian'``: R_k = sqrt(2 E / lambda) with lambda the record's
+    estimate of its irradiance's largest second derivative in the tangent
+    plane (the first-order extrapolation's error |x^T H x| / 2 reaches E at
+    R_k).  Under a uniform sky with a black disk above, lambda from the
+    records' rays (16 x 32, the default) is within a factor of 3 of the
+    Hessian of the exact irradiance (finite differences of the closed form)
+    over occluders whose curvature differs by 140x, and never below a third
+    of it; for an occluder small against its distance the walls' bound is
+    loose (conservative: smaller records).  The harmonic mean distance does
+    not see the light at all: it is the same under a disk in any sky."""
+    c = np.array(centre)
+    scene = mi.load_dict({
+        'type': 'scene',
+        'disk': {'type': 'disk', 'bsdf': {'type': 'diffuse', 'reflectance': 0.0},
+                 'to_world': T().translate([c[0], height, c[1]]).rotate([1, 0, 0], 90)
+                 .scale(radius)},
+        'sky': {'type': 'constant', 'radiance': 1.0}})
+    K = 64                                    # (records at one point: the noise averages out)
+    pts = RecordPoints(mi.Point3f(mi.Float(np.zeros(K)), 0.0, 0.0), mi.Vector3f(0, 1, 0),
+                       mi.Vector3f(0, 1, 0), mi.Float(np.ones(K)))
+    settings = RecordSettings(Stratification.of(512), min_radius=1e-6, max_radius=1e6,
+                              hessian_scale=1.0)
+    rec = compute_records(scene, pts, settings, 1.0, seed=5)[0].to_numpy()
+    E = rec['E'][:, 0]
+    lam = np.mean(2 * E / rec['R'] ** 2)
+    f = lambda dx, dy: _disk_shadow_irradiance((dx, dy), c, radius, height)  # noqa: E731
+    e = 0.01 * height
+    f0 = f(0, 0)
+    hxx = (f(e, 0) - 2 * f0 + f(-e, 0)) / e ** 2
+    hyy = (f(0, e) - 2 * f0 + f(0, -e)) / e ** 2
+    hxy = (f(e, e) - f(e, -e) - f(-e, e) + f(-e, -e)) / (4 * e ** 2)
+    exact = np.abs(np.linalg.eigvalsh([[hxx, hxy], [hxy, hyy]])).max()
+    assert np.mean(E) == pytest.approx(f0, rel=0.02)
+    assert 1 / 3 < lam / exact < upper, (lam, exact)

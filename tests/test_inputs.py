@@ -74,7 +74,9 @@ def test_no_nan_or_inf_in_any_layer():
     layers = integ.render_layers(scene, spp=2)
     for name, img in layers.items():
         assert np.all(np.isfinite(img)), name
-        assert img.min() >= 0, name
+        assert img.min() >= 0 or name == 'normal', name
+    norm = np.linalg.norm(layers['normal'], axis=-1)     # (pixel means of unit normals)
+    assert norm.max() < 1.001 and np.median(norm[layers['albedo'].max(-1) > 0]) > 0.999
     for name, arr in integ.cache.to_numpy().items():
         if name == 'near':        # sector_bound's reaches: inf where nothing was met
             assert np.all(arr > 0) and np.isinf(arr).any() and np.isfinite(arr).any()

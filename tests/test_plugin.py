@@ -164,7 +164,7 @@ def test_layers_are_aovs(tmp_path):
 
 def test_unknown_aov_is_rejected():
     with pytest.raises(Exception, match="'aovs' must list distinct names"):
-        splat_integrator(aovs='direct,albedo')
+        splat_integrator(aovs='direct,depth')
 
 
 @pytest.mark.parametrize('how', ['render', 'budget_calls'])

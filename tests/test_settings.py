@@ -16,7 +16,7 @@ BY_NAME = {p.name: p for p in PARAMETERS}
 README_DEFAULTS = {'accuracy': 0.15, 'max_depth': 3, 'hemisphere_samples': 512,
                    'direct_light': 'auto', 'emitter_samples': 1, 'bsdf_samples': 1,
                    'hide_emitters': False, 'max_records': 500_000, 'radiance_accuracy': 0.2,
-                   'aovs': '', 'experimental': ''}
+                   'aovs': '', 'denoise': False, 'experimental': ''}
 
 
 def test_documented_parameters_are_the_readme_s():

@@ -25,7 +25,7 @@ def test_sweep_small(tmp_path):
                                reference_spp=512)
     result = sweep.run_sweep(SCENES / 'cornell_box.xml', 48, config, show_progress=False,
                              cache_dir=tmp_path / 'refs')
-    denoised = 3 if denoise.available() else 0
+    denoised = 3 + 2 if denoise.available() else 0     # path + OIDN; the splat denoised
     assert len(result.rows) == 2 + 3 + denoised
     for r in result.rows:
         assert r['seconds'] > 0 and r['compile_seconds'] >= 0
@@ -34,6 +34,8 @@ def test_sweep_small(tmp_path):
     assert path[0]['relmse'] > path[-1]['relmse']          # path converges
     splat = {r['accuracy']: r for r in result.rows if r['method'] == 'radiance_cache_splat'}
     assert splat[0.1]['records'] > splat[0.5]['records']
+    assert sorted(r['method'] for r in result.speedups()) == (
+        [sweep.SPLAT] * 2 + ([sweep.SPLAT_DENOISED] * 2 if denoised else []))
     for r in result.speedups():
         assert r['path_seconds'] > 0 and np.isfinite(r['speedup'])
         assert not denoised or (r['oidn_seconds'] > 0 and np.isfinite(r['speedup_oidn']))

@@ -20,24 +20,11 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..denoiser import available, denoise  # noqa: F401  (what the benchmarks import from here)
+from ..denoiser import guides as filter_guides
+
 GUIDES = 'albedo:albedo,nn:sh_normal'
 GUIDE_SPP = 16
-
-
-def available() -> bool:
-    try:
-        import pyoidn  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def denoise(color, albedo=None, normal=None) -> np.ndarray:
-    """``color`` (H, W, 3, linear HDR) denoised by OIDN with the guides."""
-    import pyoidn
-
-    f = lambda a: None if a is None else np.ascontiguousarray(a, np.float32)  # noqa: E731
-    return np.asarray(pyoidn.denoise(f(color), f(albedo), f(normal), hdr=True))
 
 
 def path_denoised(scene: mi.Scene, spp: int, max_depth: int = 3, seed: int = 0) -> tuple:
@@ -50,7 +37,5 @@ def path_denoised(scene: mi.Scene, spp: int, max_depth: int = 3, seed: int = 0) 
     img = np.array(mi.render(scene, integrator=path, spp=spp, seed=seed), dtype=np.float32)
     guides = np.array(mi.render(scene, integrator=aov, spp=min(spp, GUIDE_SPP), seed=seed + 1),
                       dtype=np.float32)
-    nn = guides[..., -3:]
-    normal = nn / np.maximum(np.linalg.norm(nn, axis=-1, keepdims=True), 1e-8)
-    out = denoise(img[..., :3], np.clip(guides[..., -6:-3], 0.0, 1.0), normal)
+    out = denoise(img[..., :3], *filter_guides(guides[..., -6:-3], guides[..., -3:]))
     return out, time.perf_counter() - t

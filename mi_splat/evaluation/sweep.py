@@ -13,7 +13,10 @@ With ``budget`` each splat configuration also gets its error budget
 (:mod:`mi_splat.evaluation.budget`), in columns ``budget_<part>``.
 Where ``pyoidn`` is installed, ``path`` + OIDN (:mod:`mi_splat.evaluation.
 denoise`, the denoiser's time included) is rendered at the same spp as
-``path``, method ``'path+oidn'``, with its own equal-error speedups.
+``path``, method ``'path+oidn'``, and every splat configuration also with
+``denoise=True``, method ``'splat+oidn'`` (the splat denoised with its own
+G-buffer's guides, :mod:`mi_splat.denoiser`); both splat methods get
+equal-error speedups over ``path`` and over ``path`` + OIDN.
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ from .metrics import equal_error_time, flip, relmse
 from .timing import timed_render
 
 DENOISED = 'path+oidn'
+SPLAT = 'radiance_cache_splat'
+SPLAT_DENOISED = 'splat+oidn'
+SPLATS = (SPLAT, SPLAT_DENOISED)
 
 BUDGET_PARTS = ('direct', 'records', 'edges', 'interpolation')
 FIELDS = ('method', 'accuracy', 'hemisphere_samples', 'spp', 'emitter_samples', 'seconds',
@@ -53,7 +59,8 @@ class SweepConfig:
     reference_spp: int = 2048
     budget: bool = False
     first: bool = False          # each configuration's first render in a new process
-    denoised: bool = True        # path + OIDN at path_spp too (where pyoidn is installed)
+    denoised: bool = True        # path + OIDN at path_spp, and the splat denoised (where
+                                 # pyoidn is installed)
 
 
 @dataclass
@@ -76,7 +83,7 @@ class SweepResult:
         ``speedup_oidn``)."""
         out = []
         for r in self.rows:
-            if r['method'] != 'radiance_cache_splat':
+            if r['method'] not in SPLATS:
                 continue
             curve = self.path_curve('path', r.get('worker'))
             denoised = self.path_curve(DENOISED, r.get('worker'))
@@ -129,7 +136,9 @@ def _point(job: str, scene_name: str, res: int, point: tuple, config: SweepConfi
     ``point`` timed (cold, then warm) and scored; and, the first time this
     process runs a point of the sweep, its own ``path`` (and ``path`` +
     OIDN) curve, so that every speedup is a ratio measured on one machine
-    (``job`` names the sweep).  Returns ``(splat row, image or None, baseline rows or [])``."""
+    (``job`` names the sweep).  Returns ``(splat rows, baseline rows or
+    [])``, each row with its image or ``None``: the splat, and the splat
+    denoised where the sweep has it."""
     setup_worker(variant)
     key = job
     fresh = _WORKER.get('key') != key
@@ -140,16 +149,19 @@ def _point(job: str, scene_name: str, res: int, point: tuple, config: SweepConfi
     scene, ref, noise = worker_scene(scene_name, res), _WORKER['ref'], _WORKER['noise']
     baselines = _baselines(scene, ref, noise, config, keep_images) if fresh else []
     hs, spp, es, a = point
-    params = {'type': 'radiance_cache_splat', 'accuracy': a, 'hemisphere_samples': hs,
-              'emitter_samples': es}
-    integrator = mi.load_dict(params)
-    _, cold = timed_render(scene, integrator, spp, seed=1)
-    integrator.clear_cache()
-    img, secs = timed_render(scene, integrator, spp, seed=2)
-    st = integrator.stats
-    row = dict(method='radiance_cache_splat', accuracy=a, hemisphere_samples=hs, spp=spp,
-               emitter_samples=es, records=st['records'], rays=st['rays'], params=params)
-    return _scored(row, img, secs, cold, ref, noise), img if keep_images else None, baselines
+    splats = []
+    for method in SPLATS if config.denoised and denoise.available() else SPLATS[:1]:
+        params = {'type': 'radiance_cache_splat', 'accuracy': a, 'hemisphere_samples': hs,
+                  'emitter_samples': es, 'denoise': method == SPLAT_DENOISED}
+        integrator = mi.load_dict(params)
+        _, cold = timed_render(scene, integrator, spp, seed=1)
+        integrator.clear_cache()
+        img, secs = timed_render(scene, integrator, spp, seed=2)
+        st = integrator.stats
+        row = dict(method=method, accuracy=a, hemisphere_samples=hs, spp=spp,
+                   emitter_samples=es, records=st['records'], rays=st['rays'], params=params)
+        splats.append((_scored(row, img, secs, cold, ref, noise), img if keep_images else None))
+    return splats, baselines
 
 
 def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
@@ -173,16 +185,17 @@ def run_sweep(scene_file, res: int, config: SweepConfig = SweepConfig(),
     tasks = [(job, name, res, p, config, cache_dir, keep_images, mi.variant()) for p in points]
     splat_rows, baseline_rows = [None] * len(points), []
     with client(cluster) as c:
-        for i, (row, img, baselines) in map_tasks(c, _point, tasks,
-                                                  f'sweep {named.stem(name)}', show_progress):
-            splat_rows[i] = row
+        for i, (splats, baselines) in map_tasks(c, _point, tasks,
+                                                f'sweep {named.stem(name)}', show_progress):
+            splat_rows[i] = [row for row, _ in splats]
             if keep_images:
-                result.images[('radiance_cache_splat', points[i])] = img
+                result.images.update({(row['method'], points[i]): img for row, img in splats})
             for b, b_img in baselines:
                 baseline_rows.append(b)
                 if keep_images and b['worker'] == baseline_rows[0]['worker']:
                     result.images[(b['method'], b['spp'])] = b_img
     _WORKER.clear()             # (a later sweep in this process times its own curve)
+    splat_rows = [row for rows in splat_rows for row in rows]
     result.rows = splat_rows + baseline_rows
     if config.first:
         # (after the timed renders: the processes compete for the cores)
@@ -239,13 +252,15 @@ def plot(result: SweepResult, path=None, title: str = '', metric: str = 'relmse'
                 mfc='none', label='path, first render in a new process')
     groups = {}
     for r in result.rows:
-        if r['method'] == 'radiance_cache_splat':
-            groups.setdefault((r['hemisphere_samples'], r['spp'], r['emitter_samples']),
-                              []).append(r)
-    for (hs, spp, es), rows in sorted(groups.items()):
+        if r['method'] in SPLATS:
+            groups.setdefault((r['method'] == SPLAT_DENOISED, r['hemisphere_samples'], r['spp'],
+                               r['emitter_samples']), []).append(r)
+    for (denoised, hs, spp, es), rows in sorted(groups.items()):
         rows = sorted(rows, key=lambda r: -r['accuracy'])
-        line, = ax.plot([r['seconds'] for r in rows], [r[metric] for r in rows], '-s',
-                        label=f'splat {hs} rays/record, {spp} spp x {es} light samples')
+        line, = ax.plot([r['seconds'] for r in rows], [r[metric] for r in rows],
+                        '--D' if denoised else '-s',
+                        label=f"splat{' + OIDN' if denoised else ''} {hs} rays/record, "
+                              f"{spp} spp x {es} light samples")
         if first:
             ax.plot([r['first_seconds'] for r in rows], [r[metric] for r in rows], ':s',
                     mfc='none', color=line.get_color(), label='  (first render, new process)')
@@ -278,7 +293,7 @@ def summary(result: SweepResult) -> str:
     for r in result.speedups():
         oidn = f"{r['oidn_seconds']:>9.2f}{r['speedup_oidn']:>8.1f}x" if 'oidn_seconds' in r \
             else ''
-        lines.append(f"{'radiance_cache_splat':<22}{r['accuracy']:>6}{r['hemisphere_samples']:>6}"
+        lines.append(f"{r['method']:<22}{r['accuracy']:>6}{r['hemisphere_samples']:>6}"
                      f"{r['spp']:>5}{r['emitter_samples']:>6}{r['seconds']:>8.2f}"
                      f"{r['relmse']:>10.2e}{r['flip']:>8.4f}{r['records']:>9}"
                      f"{r['path_seconds']:>9.2f}{r['speedup']:>8.1f}x{oidn}")
