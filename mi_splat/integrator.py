@@ -16,9 +16,8 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import calls, develop, gbuffer, jit, sensors, settings as params, splat, threads
+from . import calls, denoiser, develop, gbuffer, jit, sensors, settings as params, splat, threads
 from .brdf import GlossyMaterials
-from . import denoiser
 from .develop import to_film
 from .gbuffer import SampleGrid
 from .hemisphere import RecordPoints, RecordSettings, Stratification
