@@ -251,13 +251,16 @@ PARAMETERS = (
         "1024^2): the best time x error of the charts at 256^2, 512^2 and 1024^2 "
         "(docs/measurements.md, \"Direct rays per sample\"); ``stats['direct_supersampling']`` "
         "says which.")),
-    Param('direct_refine', float, 2e-3, lo=0.0, doc=(
+    Param('direct_refine', float, 1e-3, lo=0.0, doc=(
         "Adaptive anti-aliasing of the direct light: a pixel whose direct-light rays "
         "disagree, so that their mean's relative variance, Var / (N (mean^2 + 0.01)) "
         "from its own N rays (luminance), exceeds this, gets 3 N more rays, continuing its "
         "stratified sequence (shadow edges, silhouettes, penumbrae; "
         "``stats['direct_refined']`` counts the pixels). 0 turns it off. The default was "
-        "chosen on time x error over the benchmark scenes (docs/measurements.md).")),
+        "chosen on time x error over the benchmark scenes (docs/measurements.md), and "
+        "halved from 0.002 once the Hessian radii left the direct light the largest part of "
+        "the Cornell boxes' error (time x error 18% lower at 1000^2, 28% on the glossy box; "
+        "docs/measurements.md, issue 30).")),
     Param('emitter_samples', int, 1, lo=0, doc=(
         "Light samples per direct-light ray for the sampled emitters, as in Mitsuba's "
         "``direct`` integrator.")),
