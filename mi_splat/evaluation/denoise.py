@@ -20,8 +20,8 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..denoiser import available, denoise  # noqa: F401  (what the benchmarks import from here)
-from ..denoiser import guides as filter_guides
+# (available: what the benchmarks, the sweep and the tests import from here)
+from ..denoiser import available, denoise, guides as filter_guides  # noqa: F401
 
 GUIDES = 'albedo:albedo,nn:sh_normal'
 GUIDE_SPP = 16
