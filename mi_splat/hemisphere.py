@@ -96,6 +96,11 @@ class RecordPoints:
                              if v is not None)
 
 
+# Irradiance records' R_k in units of their Hessian length sqrt(2 E / lambda)
+# (the ``hessian_scale`` setting's default: docs/decisions/radius-rules.md)
+HESSIAN_SCALE = 2.5
+
+
 @dataclass(frozen=True)
 class RecordSettings:
     """How records are computed (the accuracy belongs to each kind of
@@ -107,7 +112,7 @@ class RecordSettings:
     max_lanes: int = 1 << 22  # lanes of one hemisphere wavefront
     grazing_bound: float = 0.0  # R_k <= this x the nearest hit below 45 degrees (0: none)
     sector_bound: float = 0.0   # the same per azimuth sector, after the clamps (0: none)
-    hessian_scale: float = 2.5  # irradiance records' R_k in Hessian lengths sqrt(2 E / lambda)
+    hessian_scale: float = HESSIAN_SCALE  # irradiance records' R_k in Hessian lengths
 
 
 def chunked(points, settings, kind, compute, seed: int, counters=None, tag: str = ''):

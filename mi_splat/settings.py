@@ -20,6 +20,7 @@ import mitsuba as mi
 import numpy as np
 
 from . import denoiser, hsh, lights
+from .hemisphere import HESSIAN_SCALE
 from .records import SECTORS
 
 # min_radius='auto': this many pixels at a film of 1000 x 1000, scaled by the
@@ -207,7 +208,7 @@ PARAMETERS = (
         "wall foot in the directions where it saw one, and keeps its reach in the "
         "others (where ``grazing_bound`` shrinks it in all). Against the light that "
         "records held at ``min_radius`` leak across thin occluders. 0 turns it off.")),
-    Param('hessian_scale', float, 2.5, lo=0.0, lo_open=True, doc=(
+    Param('hessian_scale', float, HESSIAN_SCALE, lo=0.0, lo_open=True, doc=(
         "Irradiance records' R_k in units of their Hessian length sqrt(2 E / lambda), "
         "lambda the largest second derivative of the record's irradiance (luminance) in "
         "its tangent plane, estimated from its rays (``mi_splat.irradiance_records``): "
