@@ -27,7 +27,7 @@ import numpy as np
 
 from .brdf import NOT_DIFFUSE, OTHER_LOBES
 from .lights import EmitterSet, LightRouting, shadow_ray
-from . import gbuffer, jit, strata as st
+from . import direct_filter, gbuffer, jit, strata as st
 from .strata import PixelStrata
 
 
@@ -121,7 +121,7 @@ def _sampled_lights(scene, lights, si, bsdf, ctx, emitter_samples, bsdf_samples,
 
 def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting,
                  strata: PixelStrata, rays_per_sample: int, emitter_samples: int,
-                 bsdf_samples: int, hide_emitters: bool, index=None) -> mi.Spectrum:
+                 bsdf_samples: int, hide_emitters: bool, index=None, parts: bool = False):
     """Visible emission and direct light along ``rays_per_sample`` camera
     rays of its own per sample of ``grid`` (``strata``: a
     :class:`PixelStrata` over ``spp * rays_per_sample`` points per pixel),
@@ -137,7 +137,12 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     count the cached emission they find.
 
     Returns the light, the rays' film positions and where the light samples
-    alone estimate the sampled emitters (None: BSDF samples everywhere).
+    alone estimate the sampled emitters (None: BSDF samples everywhere);
+    with ``parts``, then also what :mod:`mi_splat.direct_filter` filters, by
+    :data:`mi_splat.direct_filter.SUMS`: the sampled emitters' light where
+    the surface reflects only diffusely (zero elsewhere), its diffuse
+    albedo, position and shading normal (towards the viewer), and whether
+    the ray carries such light (1 or 0).
     """
     ray, weight, pos = gbuffer.camera_rays(sensor, grid, strata, per_sample=rays_per_sample,
                                            index=index)
@@ -164,11 +169,20 @@ def image_direct(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     where = None
     if emitter_samples > 0 and bsdf_samples > 0 and routing.sampled.hittable:
         where = ((bsdf.flags() & NOT_DIFFUSE) != 0) | routing.sampled.near(si.p)
-    result += sampled_lights(scene, routing.sampled, si, bsdf, ctx, emitter_samples,
+    sampled = sampled_lights(scene, routing.sampled, si, bsdf, ctx, emitter_samples,
                              bsdf_samples, emitter_point(st.EMITTER), bsdf_point(st.BSDF), active,
                              where)
+    result += sampled
     light_only = None if where is None else active & ~where
-    return mi.Color3f(result * weight), pos, light_only
+    out = (mi.Color3f(result * weight), pos, light_only)
+    if not parts:
+        return out
+    diffuse = active & ((bsdf.flags() & NOT_DIFFUSE) == 0)
+    rho = mi.Color3f(bsdf.eval_diffuse_reflectance(si, diffuse))
+    front = mi.Frame3f.cos_theta(si.wi) > 0
+    n = mi.Vector3f(dr.select(front, si.sh_frame.n, -si.sh_frame.n))
+    return out + tuple(dr.select(diffuse, v, 0.0) for v in (
+        mi.Color3f(sampled * weight), rho, mi.Point3f(si.p), n, mi.Float(1.0)))
 
 
 def hit_direct(scene: mi.Scene, routing: LightRouting, sampler: mi.Sampler, si,
@@ -264,7 +278,8 @@ class ImageDirect:
 
 def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting,
                  rays_per_sample: int, emitter_samples: int, bsdf_samples: int,
-                 hide_emitters: bool, refine: float, seed: int, counters) -> ImageDirect:
+                 hide_emitters: bool, refine: float, seed: int, counters,
+                 filter_radius: int = 0) -> ImageDirect:
     """Visible emission and direct light on ``rays_per_sample`` camera rays
     per sample (``direct_supersampling``), each emitter by its route;
     sub-pixel positions and light samples stratified across each pixel's
@@ -299,31 +314,39 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     every = dr.arange(mi.UInt32, pixels)
     dr.make_opaque(every)
     store = None if box else _RayStore(pixels * spp * D)
-    total, lum, lum_sq = _pixel_rays(scene, sensor, grid, est, every, v.zero, spp * D, store,
-                                     counters)
-    dr.eval(total, lum, lum_sq)
-    noisy = noisy_pixels(lum, lum_sq, spp * D, bound) if bound else None
+    parts = box and filter_radius > 0 and bool(routing.sampled)
+    sums = _pixel_rays(scene, sensor, grid, est, every, v.zero, spp * D, store, counters, parts)
+    dr.eval(sums)
+    noisy = noisy_pixels(sums[3], sums[4], spp * D, bound) if bound else None
     picked = jit.compress(noisy) if bound else None
     refined = dr.width(picked) if bound else 0
-    if not refined:
-        if box:
-            return ImageDirect(pixel=total / jit.one(mi.Float, spp * D))
+    if not refined and not box:
         return ImageDirect(rays=(store.L, store.pos, None))
-    # the refined pixels' further rays: the points of their sequences after
-    # the first spp D (stratified with those)
-    n_more = spp * D * (REFINE_FACTOR - 1)
-    more_store = None if box else _RayStore(refined * n_more)
-    more, _, _ = _pixel_rays(scene, sensor, grid, est, picked, v.n, n_more, more_store,
-                             counters)
+    if refined:
+        # the refined pixels' further rays: the points of their sequences
+        # after the first spp D (stratified with those)
+        n_more = spp * D * (REFINE_FACTOR - 1)
+        more_store = None if box else _RayStore(refined * n_more)
+        more = _pixel_rays(scene, sensor, grid, est, picked, v.n, n_more, more_store, counters,
+                           parts)
     if box:
-        # (a refined pixel's mean is over F times the rays; the other
-        # entries of ``extra`` are never read)
-        extra = dr.empty(mi.Color3f, pixels)
-        for i in range(3):
-            dr.scatter(extra[i], more[i], picked)
-        dr.eval(extra)
         n = jit.values(mi.Float, n=spp * D, nf=spp * D * REFINE_FACTOR)
-        out = dr.select(noisy, (total + extra) / n.nf, total / n.n)
+        rays = n.n
+        if refined:
+            # (a refined pixel's sums are over F times the rays)
+            for c, value in enumerate(more):
+                extra = dr.zeros(mi.Float, pixels)
+                dr.scatter(extra, value, picked)
+                sums[c] = sums[c] + extra
+            rays = dr.select(noisy, n.nf, n.n)
+        total = mi.Color3f(*sums[:3])
+        if parts:
+            Ls = mi.Color3f(*sums[5:8])
+            total += direct_filter.filter_direct(
+                grid.width, grid.height, Ls, mi.Color3f(*sums[8:11]), mi.Point3f(*sums[11:14]),
+                mi.Vector3f(*sums[14:17]), sums[17], sums[18], filter_radius) - Ls
+        out = total / rays
+        dr.eval(out)
         return ImageDirect(pixel=out, refined=refined)
     # each ray of a refined pixel weighs 1 / F, so that the filter's weighted
     # mean does not lean towards refined pixels
@@ -372,12 +395,16 @@ def _valid(L, counters, active=True):
     return dr.select(bad, 0.0, L)
 
 
-def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, counters):
+def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, counters,
+                parts: bool = False):
     """Rays ``first .. first + count - 1`` of each entry of ``pixels`` (grid
     pixels, an evaluated array; points of the pixel's stratified sequence,
-    continued past its first ``spp D`` for refinement): per entry the sum of
-    their light, of its luminance and of its squared luminance, and, with
-    ``store``, each ray's light and film position.
+    continued past its first ``spp D`` for refinement): per entry the sums
+    of their light, of its luminance and of its squared luminance (a list
+    of channels: R, G, B, Y, Y^2), with ``parts`` then the sums that
+    :mod:`mi_splat.direct_filter` reads (:data:`~mi_splat.direct_filter.SUMS`,
+    their components in order), and, with ``store``, each ray's light and
+    film position.
 
     One lane per ray, a pixel's rays in consecutive lanes: a SIMD packet's
     rays start on one surface, meet one BSDF and aim at the same lights
@@ -391,25 +418,33 @@ def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, coun
     pixel = dr.gather(mi.UInt32, pixels, entry)
     qg = pixel + jit.one(mi.UInt32, grid.first // grid.spp)     # the pixel in the whole film
     strata = PixelStrata.continued(qg, first + m, seed)
-    L, pos, light_only = image_direct(scene, sensor, grid, routing, strata, 1, emitter_samples,
-                                      bsdf_samples, hide_emitters,
-                                      index=pixel * grid.dev.spp)  # (its first sample's position)
+    L, pos, light_only, *filtered = image_direct(
+        scene, sensor, grid, routing, strata, 1, emitter_samples, bsdf_samples, hide_emitters,
+        index=pixel * grid.dev.spp, parts=parts)  # (its first sample's position)
     if light_only is not None:
         counters.add('direct_light_only', 1, light_only)
-    L = _valid(L, counters)
+    bad = _invalid(L)
+    counters.add('invalid_samples', 1, bad)
+    L = dr.select(bad, 0.0, L)
     if store is not None:
         for i in range(3):
             dr.scatter(store.L[i], L[i], lane)
         for i in range(2):
             dr.scatter(store.pos[i], pos[i], lane)
-    # (per entry: R, G, B, luminance, squared luminance; host zeros, no launch)
-    sums = jit.host(mi.Float, np.zeros(5 * n, np.float32))
     y = mi.luminance(L)
-    for c, value in enumerate((L[0], L[1], L[2], y, y * y)):
-        dr.scatter_reduce(dr.ReduceOp.Add, sums, value, entry * 5 + c, mode=dr.ReduceMode.Local)
-    at = dr.arange(mi.UInt32, n) * 5
-    part = [dr.gather(mi.Float, sums, at + c) for c in range(5)]
-    return mi.Color3f(*part[:3]), part[3], part[4]
+    values = [L[0], L[1], L[2], y, y * y]
+    for v in filtered:
+        values += [dr.select(bad, 0.0, c) for c in
+                   (v if isinstance(v, dr.ArrayBase) and dr.depth_v(v) > 1 else [v])]
+    if filtered:
+        values.append(dr.square(mi.luminance(mi.Color3f(*values[5:8]))))
+    # (per entry, channel by channel; host zeros, no launch)
+    K = len(values)
+    sums = jit.host(mi.Float, np.zeros(K * n, np.float32))
+    for c, value in enumerate(values):
+        dr.scatter_reduce(dr.ReduceOp.Add, sums, value, entry * K + c, mode=dr.ReduceMode.Local)
+    at = dr.arange(mi.UInt32, n) * K
+    return [dr.gather(mi.Float, sums, at + c) for c in range(K)]
 
 
 def concat(arrays):

@@ -386,15 +386,17 @@ class RadianceCacheSplatIntegrator(mi.SamplingIntegrator):
     def _for_film(self, film, spp: int, ctx: SceneContext) -> tuple:
         """The settings and record settings of one render onto ``film`` at
         ``spp``, every film-dependent value resolved once: ``min_radius``
-        in pixels for the film's size (at most ``max_radius``) and
-        ``direct_supersampling`` for its size, the spp and whether an
-        emitter is sampled."""
+        in pixels for the film's size (at most ``max_radius``),
+        ``direct_filter``'s radius for its size, and ``direct_supersampling``
+        for its size, the spp and whether an emitter is sampled."""
         s = self.settings
         sampled = self.max_depth != 1 and bool(ctx.routing.sampled)
         D = params.direct_rays_per_sample(s.direct_supersampling, spp, sampled,
                                           tuple(int(v) for v in film.crop_size()))
         pixels = min(params.min_radius_pixels(s.min_radius, film.size()), s.max_radius)
-        return (dataclasses.replace(s, min_radius=pixels, direct_supersampling=D),
+        radius = params.direct_filter_pixels(s.direct_filter, film.size())
+        return (dataclasses.replace(s, min_radius=pixels, direct_supersampling=D,
+                                    direct_filter=radius),
                 dataclasses.replace(self.record_settings, min_radius=pixels))
 
     def _kinds(self, ctx: SceneContext, record_settings: RecordSettings | None = None) -> list:

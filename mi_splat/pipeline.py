@@ -332,7 +332,8 @@ def _direct(ctx, settings, sensor, grid, seed, counters) -> direct.ImageDirect:
     return direct.direct_stage(ctx.scene, sensor, grid, routing,
                                settings.direct_supersampling,
                                settings.emitter_samples, settings.bsdf_samples,
-                               settings.hide_emitters, settings.direct_refine, seed, counters)
+                               settings.hide_emitters, settings.direct_refine, seed, counters,
+                               settings.direct_filter)
 
 
 def _cached_light(gb, grid, runs, names=None, holes=True) -> dict:

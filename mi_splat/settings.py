@@ -27,6 +27,10 @@ from .records import SECTORS
 # square root of the film's size (docs/measurements.md, "The joint chart")
 MIN_RADIUS_AT_1000 = 8.0
 
+# direct_filter='auto': this radius in pixels at a film of 1000 x 1000, scaled
+# as min_radius
+DIRECT_FILTER_AT_1000 = 4.0
+
 
 def direct_rays_per_sample(value, spp: int, sampled: bool, film_size=(256, 256)) -> int:
     """The ``direct_supersampling`` of a render at ``spp`` on a film of
@@ -48,6 +52,19 @@ def direct_rays_per_sample(value, spp: int, sampled: bool, film_size=(256, 256))
     side = math.sqrt(max(1.0, float(film_size[0]) * float(film_size[1])))
     d = 8.0 * math.sqrt(256.0 / (side * max(spp, 1)))
     return int(min(8 if sampled else 4, max(1, round(d))))
+
+
+def direct_filter_pixels(value, film_size) -> int:
+    """The ``direct_filter`` radius for a film of ``film_size`` (width,
+    height): the number itself, or for ``'auto'`` round(DIRECT_FILTER_AT_1000
+    sqrt(sqrt(width height) / 1000)) (4 at 1000^2, 3 at 512^2, 2 at 256^2,
+    1 at 128^2): a penumbra's width in pixels goes as the image's, and a
+    filter as wide at a small image would reach across the light's own
+    changes (measured in docs/measurements.md, issue 30)."""
+    if value != 'auto':
+        return int(value)
+    side = math.sqrt(float(film_size[0]) * float(film_size[1]))
+    return int(round(DIRECT_FILTER_AT_1000 * math.sqrt(side / 1000.0)))
 
 
 def min_radius_pixels(value, film_size) -> float:
@@ -252,7 +269,7 @@ PARAMETERS = (
         "1024^2): the best time x error of the charts at 256^2, 512^2 and 1024^2 "
         "(docs/measurements.md, \"Direct rays per sample\"); ``stats['direct_supersampling']`` "
         "says which.")),
-    Param('direct_refine', float, 1e-3, lo=0.0, doc=(
+    Param('direct_refine', float, 1e-2, lo=0.0, doc=(
         "Adaptive anti-aliasing of the direct light: a pixel whose direct-light rays "
         "disagree, so that their mean's relative variance, Var / (N (mean^2 + 0.01)) "
         "from its own N rays (luminance), exceeds this, gets 3 N more rays, continuing its "
@@ -260,8 +277,18 @@ PARAMETERS = (
         "``stats['direct_refined']`` counts the pixels). 0 turns it off. The default was "
         "chosen on time x error over the benchmark scenes (docs/measurements.md), and "
         "halved from 0.002 once the Hessian radii left the direct light the largest part of "
-        "the Cornell boxes' error (time x error 18% lower at 1000^2, 28% on the glossy box; "
-        "docs/measurements.md, issue 30).")),
+        "the Cornell boxes' error, then raised to 0.01 with ``direct_filter``, which takes "
+        "the penumbrae' noise that refinement paid for (docs/measurements.md, issue 30).")),
+    Param('direct_filter', int, 'auto', lo=0, hi=16, auto=True, doc=(
+        "Radius in pixels of the cross-bilateral filter over the sampled emitters' "
+        "diffuse direct light (:mod:`mi_splat.direct_filter`: demodulated by the rays' "
+        "albedo, averaged over neighbouring pixels of the same surface, by mean normal and "
+        "tangent plane, and only between pixels whose difference their own rays' noise "
+        "explains; box-filtered films only): a penumbra's and a near light's per-pixel "
+        "noise, which the light itself does not have. ``'auto'``: 4 sqrt(s / 1000) pixels, "
+        "rounded, for a film of s = sqrt(width x height) pixels (4 at 1000 x 1000, 1 at "
+        "128 x 128). 0 turns it off. The default was chosen on time x error "
+        "(docs/measurements.md, issue 30).")),
     Param('emitter_samples', int, 1, lo=0, doc=(
         "Light samples per direct-light ray for the sampled emitters, as in Mitsuba's "
         "``direct`` integrator.")),
@@ -347,7 +374,7 @@ PARAMETERS = (
 EXPERIMENTAL = ('min_radius', 'max_radius', 'grazing_bound', 'sector_bound', 'hessian_scale',
                 'normal_weight',
                 'gradients', 'weighting', 'placement', 'min_cell', 'max_passes',
-                'direct_supersampling', 'direct_refine', 'trace_samples', 'hsh_order',
+                'direct_supersampling', 'direct_refine', 'direct_filter', 'trace_samples', 'hsh_order',
                 'max_hsh_order', 'chain_gather', 'band_samples', 'stage_timing')
 
 PARAMETERS = tuple(dataclasses.replace(p, experimental=p.name in EXPERIMENTAL)

@@ -36,17 +36,18 @@ def test_splat_denoised_with_its_own_guides():
     """``denoise=True``: the splat's image through OIDN with the G-buffer's
     albedo and normals (the ``albedo`` and ``normal`` layers, which equal
     Mitsuba's ``aov`` integrator's on this diffuse scene).  With the direct
-    light at one ray per sample (noisy) and 4 spp, the error against the
-    converged reference falls by more than a fifth (measured: 1.19e-3 to
-    8.7e-4; at the default 3 rays per sample the direct light is nearly
-    clean at 128^2, and the gain is 7%), the mean within 1%; the guides
+    light at one ray per sample (noisy), unfiltered (``direct_filter=0``),
+    and 4 spp, the error against the converged reference falls by more
+    than a fifth (measured: 1.19e-3 to 8.7e-4; at the default 3 rays per
+    sample the direct light is nearly clean at 128^2, and the gain is 7%;
+    with the direct filter's radius at 128^2, 1.02e-3 to 8.9e-4), the mean within 1%; the guides
     leave the image unless asked for as AOVs, and the denoiser's time is a
     stage of its own."""
     scene = cornell(128)
     ref = np.load(DATA / 'cornell_box_128_path3_16384spp.npy')
-    plain = np.array(mi.render(scene, integrator=splat_integrator(direct_supersampling=1),
-                               spp=4, seed=2))
-    integ = splat_integrator(denoise=True, direct_supersampling=1)
+    plain = np.array(mi.render(scene, integrator=splat_integrator(
+        direct_supersampling=1, direct_filter=0), spp=4, seed=2))
+    integ = splat_integrator(denoise=True, direct_supersampling=1, direct_filter=0)
     img = np.array(mi.render(scene, integrator=integ, spp=4, seed=2))
     assert img.shape == plain.shape == ref.shape
     assert relmse(img, ref) < 0.8 * relmse(plain, ref), (relmse(img, ref), relmse(plain, ref))

@@ -238,7 +238,7 @@ def test_delta_lights_are_exact():
     assert np.abs(a - ref)[lit].mean() < 0.015 * ref[lit].mean()
     # one light sample per pixel: a sampled light is chosen among the three,
     # the exact ones are all evaluated (no selection noise between seeds)
-    one = dict(max_depth=2, direct_supersampling=1, direct_refine=0)
+    one = dict(max_depth=2, direct_supersampling=1, direct_refine=0, direct_filter=0)
     exact, sampled = [[np.array(mi.render(scene, integrator=splat_integrator(
         **one, direct_light=mode), spp=1, seed=s)) for s in (1, 2)] for mode in ('auto', 'sample')]
     assert np.abs(sampled[0] - sampled[1])[lit].mean() > \
@@ -299,7 +299,8 @@ def test_area_light_samples_are_stratified_across_a_pixel():
     ref = np.array(mi.render(scene, integrator=mi.load_dict(
         {'type': 'direct', 'emitter_samples': 16, 'bsdf_samples': 16}), spp=4096, seed=9))
     ours = {spp: np.array(mi.render(scene, integrator=splat_integrator(
-        max_depth=2, direct_refine=0, direct_supersampling=4), spp=spp, seed=3))
+        max_depth=2, direct_refine=0, direct_supersampling=4, direct_filter=0), spp=spp,
+        seed=3))
         for spp in (4, 64)}
     mse = {spp: np.mean((img - ref) ** 2) for spp, img in ours.items()}
     theirs = np.array(mi.render(scene, integrator=mi.load_dict({'type': 'direct'}), spp=64,
