@@ -291,14 +291,17 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     (:func:`_pixel_rays`), with the sums of luminance and its square that
     estimate the pixel's variance; then one for the refined pixels.  Rays with
     non-finite or negative light are set to zero and counted
-    (``invalid_samples`` of ``counters``)."""
+    (``invalid_samples`` of ``counters``).  With ``filter_radius`` the
+    sampled emitters' diffuse light is filtered across pixels
+    (:mod:`mi_splat.direct_filter`) from the sums of the same kernels."""
     D = rays_per_sample
     spp = grid.spp
     bound = refine if D * spp > 1 else 0.0
     box = sensor.film().rfilter().is_box_filter()
     est = (routing, emitter_samples, bsdf_samples, hide_emitters, _seed_of(seed))
     v = jit.values(mi.UInt32, n=spp * D, zero=0)
-    if not box and D == 1 and not bound:
+    parts = filter_radius > 0 and bool(routing.sampled)
+    if not box and D == 1 and not bound and not parts:
         # one ray per sample, at the sample's own position: it joins the sample
         L, _, light_only = image_direct(scene, sensor, grid, routing,
                                         _sample_strata(grid, seed, 1), 1, emitter_samples,
@@ -313,59 +316,74 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     # pixels from an array, and their ray counts and offsets are inputs)
     every = dr.arange(mi.UInt32, pixels)
     dr.make_opaque(every)
-    store = None if box else _RayStore(pixels * spp * D)
-    parts = box and filter_radius > 0 and bool(routing.sampled)
+    store = None if box else _RayStore(pixels * spp * D, parts)
     sums = _pixel_rays(scene, sensor, grid, est, every, v.zero, spp * D, store, counters, parts)
     dr.eval(sums)
     noisy = noisy_pixels(sums[3], sums[4], spp * D, bound) if bound else None
     picked = jit.compress(noisy) if bound else None
     refined = dr.width(picked) if bound else 0
-    if not refined and not box:
-        return ImageDirect(rays=(store.L, store.pos, None))
+    n = jit.values(mi.Float, n=spp * D, nf=spp * D * REFINE_FACTOR)
+    rays, more_store = n.n, None
     if refined:
         # the refined pixels' further rays: the points of their sequences
-        # after the first spp D (stratified with those)
+        # after the first spp D (stratified with those); a refined pixel's
+        # sums are then over F times the rays
         n_more = spp * D * (REFINE_FACTOR - 1)
-        more_store = None if box else _RayStore(refined * n_more)
+        more_store = None if box else _RayStore(refined * n_more, parts)
         more = _pixel_rays(scene, sensor, grid, est, picked, v.n, n_more, more_store, counters,
                            parts)
+        for c, value in enumerate(more if box or parts else ()):
+            extra = dr.zeros(mi.Float, pixels)
+            dr.scatter(extra, value, picked)
+            sums[c] = sums[c] + extra
+        rays = dr.select(noisy, n.nf, n.n)
+    Ls = mi.Color3f(*sums[5:8]) if parts else 0.0
+    filtered = direct_filter.filter_direct(
+        grid.width, grid.height, Ls, mi.Color3f(*sums[8:11]), mi.Point3f(*sums[11:14]),
+        mi.Vector3f(*sums[14:17]), sums[17], sums[18], filter_radius) if parts else 0.0
     if box:
-        n = jit.values(mi.Float, n=spp * D, nf=spp * D * REFINE_FACTOR)
-        rays = n.n
-        if refined:
-            # (a refined pixel's sums are over F times the rays)
-            for c, value in enumerate(more):
-                extra = dr.zeros(mi.Float, pixels)
-                dr.scatter(extra, value, picked)
-                sums[c] = sums[c] + extra
-            rays = dr.select(noisy, n.nf, n.n)
-        total = mi.Color3f(*sums[:3])
-        if parts:
-            Ls = mi.Color3f(*sums[5:8])
-            total += direct_filter.filter_direct(
-                grid.width, grid.height, Ls, mi.Color3f(*sums[8:11]), mi.Point3f(*sums[11:14]),
-                mi.Vector3f(*sums[14:17]), sums[17], sums[18], filter_radius) - Ls
-        out = total / rays
+        out = (mi.Color3f(*sums[:3]) + filtered - Ls) / rays
         dr.eval(out)
         return ImageDirect(pixel=out, refined=refined)
+    if parts:
+        # each ray's filtered part replaced by an equal share of its pixel's
+        # filtered sum (a pixel whose rays all met the shadow takes its
+        # neighbours' light; the rays' own differences, which a filter's
+        # unequal weights would not cancel, are gone)
+        share = filtered / rays
+        dr.eval(share)
+        store.replace(share, jit.Divisor(spp * D).div(dr.arange(mi.UInt32, pixels * spp * D)))
+        if refined:
+            entry = jit.Divisor(n_more).div(dr.arange(mi.UInt32, refined * n_more))
+            more_store.replace(share, dr.gather(mi.UInt32, picked, entry))
+    if not refined:
+        return ImageDirect(rays=(store.L, store.pos, None))
     # each ray of a refined pixel weighs 1 / F, so that the filter's weighted
     # mean does not lean towards refined pixels
-    n = pixels * spp * D
-    w = dr.select(dr.gather(mi.Bool, noisy, jit.Divisor(spp * D).div(dr.arange(mi.UInt32, n))),
+    count = pixels * spp * D
+    w = dr.select(dr.gather(mi.Bool, noisy, jit.Divisor(spp * D).div(dr.arange(mi.UInt32, count))),
                   1.0 / REFINE_FACTOR, 1.0)
     w_more = dr.full(mi.Float, 1.0 / REFINE_FACTOR, dr.width(more_store.L.x))
-    rays = tuple(concat([a, b]) for a, b in ((store.L, more_store.L),
-                                             (store.pos, more_store.pos), (w, w_more)))
-    return ImageDirect(rays=rays, refined=refined)
+    out = tuple(concat([a, b]) for a, b in ((store.L, more_store.L),
+                                            (store.pos, more_store.pos), (w, w_more)))
+    return ImageDirect(rays=out, refined=refined)
 
 
 class _RayStore:
     """Where :func:`_pixel_rays` writes each ray's light and film position
-    (ray m of entry i at ``i * count + m``)."""
+    (ray m of entry i at ``i * count + m``), and with ``parts`` the part of
+    its light that :mod:`mi_splat.direct_filter` filters."""
 
-    def __init__(self, size: int):
+    def __init__(self, size: int, parts: bool = False):
         self.L = dr.empty(mi.Color3f, size)
         self.pos = dr.empty(mi.Point2f, size)
+        self.Ls = dr.empty(mi.Color3f, size) if parts else None
+
+    def replace(self, share: mi.Color3f, pixel: mi.UInt32):
+        """Each ray's filtered part replaced by its pixel's ``share``."""
+        self.L += dr.gather(mi.Color3f, share, pixel) - self.Ls
+        self.Ls = None
+        dr.eval(self.L)
 
 
 def _seed_of(seed) -> int:
@@ -431,6 +449,10 @@ def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, coun
             dr.scatter(store.L[i], L[i], lane)
         for i in range(2):
             dr.scatter(store.pos[i], pos[i], lane)
+        if store.Ls is not None:
+            for i in range(3):
+                dr.scatter(store.Ls[i], dr.select(bad, 0.0, filtered[0][i]), lane)
+
     y = mi.luminance(L)
     values = [L[0], L[1], L[2], y, y * y]
     for v in filtered:

@@ -33,8 +33,10 @@ The filter is biased where the light changes within its reach (a sharp
 penumbra, a contact shadow); its radius is the ``direct_filter`` setting,
 chosen on time x error (docs/measurements.md).  Per pixel it needs the
 sums of the direct-light rays that :func:`mi_splat.direct.direct_stage`
-accumulates (:data:`SUMS`); films with a box filter only, whose direct
-light is one value per pixel.
+accumulates (:data:`SUMS`).  With a box filter the pixel's direct light is
+then one value; with other filters each of the pixel's rays carries an
+equal share of the filtered light in place of its own and is developed at
+its own position.
 """
 
 from __future__ import annotations

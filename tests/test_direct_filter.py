@@ -6,6 +6,7 @@ leaves what it does not serve (exact delta lights) bit for bit."""
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+import pytest
 
 from conftest import splat_integrator
 from test_lights import edge_scene, soft_shadow_scene
@@ -72,11 +73,15 @@ def test_light_that_changes_more_than_its_noise_is_kept():
     assert np.allclose(filtered(grid_inputs(E, np.zeros((40, 40)), (0, 0, 1))), E, rtol=1e-4)
 
 
-def test_penumbra_error_falls_against_a_converged_reference():
+@pytest.mark.parametrize('rfilter', ['box', 'gaussian'])
+def test_penumbra_error_falls_against_a_converged_reference(rfilter):
     """A soft shadow on a floor (direct light only): with the filter its
     error against Mitsuba's `direct` converged is well below the unfiltered
-    render's at the same samples, and the image as bright."""
-    scene = soft_shadow_scene()
+    render's at the same samples, and the image as bright, with a box
+    filter (a pixel's rays summed) and with a Gaussian (each ray
+    carries an equal share of its pixel's filtered light, developed at its
+    own position)."""
+    scene = soft_shadow_scene(rfilter=rfilter)
     ref = np.array(mi.render(scene, integrator=mi.load_dict(
         {'type': 'direct', 'emitter_samples': 16, 'bsdf_samples': 16}), spp=2048, seed=9))
     err = {}

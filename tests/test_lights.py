@@ -14,11 +14,11 @@ from mi_splat.evaluation.failures import windows_sky
 T = mi.ScalarTransform4f
 
 
-def camera(origin, target, res, fov=40, up=(0, 1, 0)):
+def camera(origin, target, res, fov=40, up=(0, 1, 0), rfilter='box'):
     return {'type': 'perspective', 'fov': fov,
             'to_world': T().look_at(origin=origin, target=target, up=up),
             'film': {'type': 'hdrfilm', 'width': res, 'height': res,
-                     'rfilter': {'type': 'box'}}}
+                     'rfilter': {'type': rfilter}}}
 
 
 def diffuse(value=RHO):
@@ -275,7 +275,7 @@ def test_many_delta_lights_are_sampled():
 #                         Area lights: stratified MIS
 # ----------------------------------------------------------------------------
 
-def soft_shadow_scene(res=32):
+def soft_shadow_scene(res=32, rfilter='box'):
     """A floor under a square area light, partly shadowed by a smaller square:
     a penumbra seen from a camera that sees nothing but the floor (no
     geometric edge, so the pixels' error is the light samples')."""
@@ -287,7 +287,8 @@ def soft_shadow_scene(res=32):
         'light': {'type': 'rectangle', 'flip_normals': True,
                   'to_world': T().translate([0, 0, 2]) @ T().scale(0.5),
                   'emitter': {'type': 'area', 'radiance': {'type': 'rgb', 'value': 5.0}}},
-        'sensor': camera([0, 0, 0.8], [0, 0, 0], res, fov=60)}, optimize=False)
+        'sensor': camera([0, 0, 0.8], [0, 0, 0], res, fov=60, rfilter=rfilter)},
+        optimize=False)
 
 
 def test_area_light_samples_are_stratified_across_a_pixel():
