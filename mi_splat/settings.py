@@ -284,7 +284,7 @@ PARAMETERS = (
         "diffuse direct light (:mod:`mi_splat.direct_filter`: demodulated by the rays' "
         "albedo, averaged over neighbouring pixels of the same surface, by mean normal and "
         "tangent plane, and only between pixels whose difference their own rays' noise "
-        "explains; box-filtered films only): a penumbra's and a near light's per-pixel "
+        "explains): a penumbra's and a near light's per-pixel "
         "noise, which the light itself does not have. ``'auto'``: 4 sqrt(s / 1000) pixels, "
         "rounded, for a film of s = sqrt(width x height) pixels (4 at 1000 x 1000, 1 at "
         "128 x 128). 0 turns it off. The default was chosen on time x error "
