@@ -317,8 +317,9 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
     every = dr.arange(mi.UInt32, pixels)
     dr.make_opaque(every)
     store = None if box else _RayStore(pixels * spp * D, parts)
-    sums = _pixel_rays(scene, sensor, grid, est, every, v.zero, spp * D, store, counters, parts)
-    dr.eval(sums)
+    acc = _PixelSums(pixels, parts)
+    _pixel_rays(scene, sensor, grid, est, every, v.zero, spp * D, store, counters, acc)
+    sums = acc.channels()
     noisy = noisy_pixels(sums[3], sums[4], spp * D, bound) if bound else None
     picked = jit.compress(noisy) if bound else None
     refined = dr.width(picked) if bound else 0
@@ -330,12 +331,8 @@ def direct_stage(scene: mi.Scene, sensor: mi.Sensor, grid, routing: LightRouting
         # sums are then over F times the rays
         n_more = spp * D * (REFINE_FACTOR - 1)
         more_store = None if box else _RayStore(refined * n_more, parts)
-        more = _pixel_rays(scene, sensor, grid, est, picked, v.n, n_more, more_store, counters,
-                           parts)
-        for c, value in enumerate(more if box or parts else ()):
-            extra = dr.zeros(mi.Float, pixels)
-            dr.scatter(extra, value, picked)
-            sums[c] = sums[c] + extra
+        _pixel_rays(scene, sensor, grid, est, picked, v.n, n_more, more_store, counters, acc)
+        sums = acc.channels()
         rays = dr.select(noisy, n.nf, n.n)
     Ls = mi.Color3f(*sums[5:8]) if parts else 0.0
     filtered = direct_filter.filter_direct(
@@ -413,16 +410,39 @@ def _valid(L, counters, active=True):
     return dr.select(bad, 0.0, L)
 
 
+class _PixelSums:
+    """The per-pixel sums of the direct-light rays (:func:`_pixel_rays`
+    adds to them): R, G, B, Y, Y^2, and with ``parts`` those that
+    :mod:`mi_splat.direct_filter` reads (:data:`~mi_splat.direct_filter.SUMS`,
+    their components in order), channel by channel per pixel."""
+
+    def __init__(self, pixels: int, parts: bool):
+        self.pixels, self.parts = pixels, parts
+        self.K = 5 + (direct_filter.CHANNELS if parts else 0)
+        # (host zeros: no launch)
+        self.data = jit.host(mi.Float, np.zeros(self.K * pixels, np.float32))
+
+    def add(self, values: list, pixel: mi.UInt32):
+        for c, value in enumerate(values):
+            dr.scatter_reduce(dr.ReduceOp.Add, self.data, value, pixel * self.K + c,
+                              mode=dr.ReduceMode.Local)
+        dr.eval(self.data)
+
+    def channels(self) -> list:
+        at = dr.arange(mi.UInt32, self.pixels) * self.K
+        out = [dr.gather(mi.Float, self.data, at + c) for c in range(self.K)]
+        dr.eval(out)
+        return out
+
+
 def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, counters,
-                parts: bool = False):
+                sums: _PixelSums):
     """Rays ``first .. first + count - 1`` of each entry of ``pixels`` (grid
     pixels, an evaluated array; points of the pixel's stratified sequence,
-    continued past its first ``spp D`` for refinement): per entry the sums
-    of their light, of its luminance and of its squared luminance (a list
-    of channels: R, G, B, Y, Y^2), with ``parts`` then the sums that
-    :mod:`mi_splat.direct_filter` reads (:data:`~mi_splat.direct_filter.SUMS`,
-    their components in order), and, with ``store``, each ray's light and
-    film position.
+    continued past its first ``spp D`` for refinement), their light,
+    luminance and squared luminance, and with ``sums.parts`` what the
+    filter reads, added to their pixels' ``sums``; with ``store``, each
+    ray's light and film position (and its filtered part).
 
     One lane per ray, a pixel's rays in consecutive lanes: a SIMD packet's
     rays start on one surface, meet one BSDF and aim at the same lights
@@ -438,12 +458,13 @@ def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, coun
     strata = PixelStrata.continued(qg, first + m, seed)
     L, pos, light_only, *filtered = image_direct(
         scene, sensor, grid, routing, strata, 1, emitter_samples, bsdf_samples, hide_emitters,
-        index=pixel * grid.dev.spp, parts=parts)  # (its first sample's position)
+        index=pixel * grid.dev.spp, parts=sums.parts)  # (its first sample's position)
     if light_only is not None:
         counters.add('direct_light_only', 1, light_only)
     bad = _invalid(L)
     counters.add('invalid_samples', 1, bad)
     L = dr.select(bad, 0.0, L)
+    filtered = [dr.select(bad, 0.0, v) for v in filtered]
     if store is not None:
         for i in range(3):
             dr.scatter(store.L[i], L[i], lane)
@@ -451,22 +472,14 @@ def _pixel_rays(scene, sensor, grid, est, pixels, first, count: int, store, coun
             dr.scatter(store.pos[i], pos[i], lane)
         if store.Ls is not None:
             for i in range(3):
-                dr.scatter(store.Ls[i], dr.select(bad, 0.0, filtered[0][i]), lane)
-
+                dr.scatter(store.Ls[i], filtered[0][i], lane)
     y = mi.luminance(L)
     values = [L[0], L[1], L[2], y, y * y]
     for v in filtered:
-        values += [dr.select(bad, 0.0, c) for c in
-                   (v if isinstance(v, dr.ArrayBase) and dr.depth_v(v) > 1 else [v])]
+        values += list(v) if isinstance(v, dr.ArrayBase) and dr.depth_v(v) > 1 else [v]
     if filtered:
-        values.append(dr.square(mi.luminance(mi.Color3f(*values[5:8]))))
-    # (per entry, channel by channel; host zeros, no launch)
-    K = len(values)
-    sums = jit.host(mi.Float, np.zeros(K * n, np.float32))
-    for c, value in enumerate(values):
-        dr.scatter_reduce(dr.ReduceOp.Add, sums, value, entry * K + c, mode=dr.ReduceMode.Local)
-    at = dr.arange(mi.UInt32, n) * K
-    return [dr.gather(mi.Float, sums, at + c) for c in range(K)]
+        values.append(dr.square(mi.luminance(filtered[0])))
+    sums.add(values, pixel)
 
 
 def concat(arrays):

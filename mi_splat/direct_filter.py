@@ -56,6 +56,7 @@ NOISE_SIGMAS = 2.0    # a neighbour's E within about this many standard deviatio
 # albedo rho of the rays that carry it, their position and shading normal,
 # their count and the sum of the squares of L_s's luminance
 SUMS = ('Ls', 'rho', 'p', 'n', 'count', 'y2')
+CHANNELS = 14         # their components: 3 + 3 + 3 + 3 + 1 + 1
 
 
 def gaussian_taps(radius: int) -> list:

@@ -3,7 +3,6 @@
 one, it lowers a penumbra's error against a converged reference, and it
 leaves what it does not serve (exact delta lights) bit for bit."""
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -95,9 +94,9 @@ def test_penumbra_error_falls_against_a_converged_reference(rfilter):
 
 
 def test_exact_lights_are_left_alone():
-    """Spot and point lights are exact: nothing to filter, the same image."""
+    """Spot and point lights are exact: nothing to filter, the same image
+    (to the rounding of the pixels' atomic sums, whose order varies)."""
     scene = edge_scene()
     a, b = [np.array(mi.render(scene, integrator=splat_integrator(
         max_depth=2, direct_filter=r), spp=4, seed=2)) for r in (0, 3)]
-    assert np.array_equal(a, b)
-    dr.sync_thread()
+    assert np.allclose(a, b, rtol=1e-5, atol=1e-7)
