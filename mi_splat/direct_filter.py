@@ -15,10 +15,15 @@ pixels of the same surface with a separable cross-bilateral filter, and
 modulated again (as SVGF and Heitz et al.'s ratio estimators filter
 demodulated shading; Schied et al. 2017, Heitz et al. 2018):
 
-    F_p = sum_q g(|q - p|) s(p, q) L_s,q / sum_q g(|q - p|) s(p, q) rho_q
+    F_p = sum_q g s u L_s,q / sum_q g s u rho_q,
+    u(p, q) = exp(-(E_q - E_p)^2 / (2 k^2 (V_p + V_q))),   E = Y(L_s) / Y(rho)
 
-with g a Gaussian of the pixel distance (sigma = radius / 2 + 1/2) and
-s(p, q) in {0, 1} the surface test: q has diffuse-lit rays, its mean
+with g a Gaussian of the pixel distance (sigma = radius / 2 + 1/2), u the
+noise test (k = :data:`NOISE_SIGMAS`; V the variance of a pixel's E from
+its own rays' luminance: neighbours are averaged where their difference is
+what the rays' noise explains, so that a falloff the rays agree on is
+kept, at the image's border too), and s(p, q) in {0, 1} the surface test:
+q has diffuse-lit rays, its mean
 shading normal within 25 degrees of p's (n_p . n_q > :data:`NORMAL_COS`),
 and its mean position within :data:`PLANE_SLOPE` of p's tangent plane
 relative to their distance (|(x_q - x_p) . n_p| < 0.1 |x_q - x_p|: a box's
@@ -29,8 +34,8 @@ keeps its own emission, its exact delta lights (hard shadows, no noise)
 and the light on lobes that are not diffuse; only the sampled emitters'
 diffuse reflection is replaced, ``rho_p F_p``.
 
-The filter is biased where the light changes within its reach (a sharp
-penumbra, a contact shadow); its radius is the ``direct_filter`` setting,
+The filter is biased where the light changes within its reach by about
+the noise or less (a sharp penumbra, a contact shadow); its radius is the ``direct_filter`` setting,
 chosen on time x error (docs/measurements.md).  Per pixel it needs the
 sums of the direct-light rays that :func:`mi_splat.direct.direct_stage`
 accumulates (:data:`SUMS`).  With a box filter the pixel's direct light is
