@@ -46,6 +46,8 @@ its own position.
 
 from __future__ import annotations
 
+import math
+
 import drjit as dr
 import mitsuba as mi
 
@@ -60,15 +62,15 @@ NOISE_SIGMAS = 2.0    # a neighbour's E within about this many standard deviatio
 # luminance moments: the sampled emitters' diffuse reflection L_s, the
 # albedo rho of the rays that carry it, their position and shading normal,
 # their count and the sum of the squares of L_s's luminance
-SUMS = ('Ls', 'rho', 'p', 'n', 'count', 'y2')
-CHANNELS = 14         # their components: 3 + 3 + 3 + 3 + 1 + 1
+SUMS = {'Ls': 3, 'rho': 3, 'p': 3, 'n': 3, 'count': 1, 'y2': 1}    # name: components
+CHANNELS = sum(SUMS.values())
 
 
 def gaussian_taps(radius: int) -> list:
     """Offsets and weights of one pass (unnormalised: the pass divides by
     the weights it accepts)."""
     sigma = radius / 2 + 0.5
-    return [(d, float(dr.exp(-d * d / (2 * sigma * sigma)))) for d in range(-radius, radius + 1)]
+    return [(d, math.exp(-d * d / (2 * sigma * sigma))) for d in range(-radius, radius + 1)]
 
 
 def filter_direct(width: int, height: int, Ls: mi.Color3f, rho: mi.Color3f, p: mi.Point3f,
@@ -133,10 +135,10 @@ def _pass(width, height, sums, guides, radius, horizontal):
         # the noise test: a difference the two pixels' noise explains
         dE = dr.gather(mi.Float, E, q, ok) - E
         spread = var + dr.gather(mi.Float, var, q, ok)
+        # (the pixel itself, lit, passes every test with weight g)
         w = dr.select(ok, g * dr.exp(-dr.square(dE) * k.k / dr.maximum(spread, 1e-30)), 0.0)
-        w = dr.select(d == 0, g, w)
         for j, s in enumerate(sums):
-            acc[j] += w * dr.gather(mi.Color3f, s, q, ok | (d == 0))
+            acc[j] += w * dr.gather(mi.Color3f, s, q, ok)
     # (a pixel that nothing passes, not lit, keeps its own sums)
     out = tuple(dr.select(lit, a, s) for a, s in zip(acc, sums))
     dr.eval(out)

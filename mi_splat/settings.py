@@ -63,8 +63,14 @@ def direct_filter_pixels(value, film_size) -> int:
     changes (measured in docs/measurements.md, issue 30)."""
     if value != 'auto':
         return int(value)
+    return int(round(_scaled_from_1000(DIRECT_FILTER_AT_1000, film_size)))
+
+
+def _scaled_from_1000(at_1000: float, film_size) -> float:
+    """``at_1000`` pixels at a film of 1000 x 1000, scaled by the square
+    root of the film's side sqrt(width height) over 1000."""
     side = math.sqrt(float(film_size[0]) * float(film_size[1]))
-    return int(round(DIRECT_FILTER_AT_1000 * math.sqrt(side / 1000.0)))
+    return at_1000 * math.sqrt(side / 1000.0)
 
 
 def min_radius_pixels(value, film_size) -> float:
@@ -73,8 +79,7 @@ def min_radius_pixels(value, film_size) -> float:
     sqrt(sqrt(width height) / 1000)."""
     if value != 'auto':
         return float(value)
-    side = math.sqrt(float(film_size[0]) * float(film_size[1]))
-    return MIN_RADIUS_AT_1000 * math.sqrt(side / 1000.0)
+    return _scaled_from_1000(MIN_RADIUS_AT_1000, film_size)
 
 
 AOV_LAYERS = ('direct', 'indirect', 'glossy', 'irradiance', 'weight', 'records', 'albedo',
